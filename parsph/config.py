@@ -1,0 +1,564 @@
+"""Case files: TOML -> frozen dataclasses, validation, and the one place that derives
+every resolution-dependent constant.
+
+The schema below is the single source of truth for the case-file keys: the loader, the
+`--set` overrides, `parsph info` and `docs/case-file.md` (``python -m parsph.config``)
+are all generated from it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+class CaseError(ValueError):
+    """A user mistake in a case file or an override: printed as one line, exit code 2."""
+
+
+def _key(default, unit="", doc="", choices=None, minimum=None, positive=False, length=None):
+    return field(default=default, metadata=dict(unit=unit, doc=doc, choices=choices,
+                                                minimum=minimum, positive=positive,
+                                                length=length))
+
+
+# ---------------------------------------------------------------------------------------
+# Schema. Each section is a frozen dataclass; every field's metadata documents the key.
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CaseSection:
+    name: str = _key("case", doc="Short name of the case, used in logs and output attributes.")
+    description: str = _key("", doc="Free text describing the case.")
+
+
+@dataclass(frozen=True)
+class TimeSection:
+    t_end: float = _key(1.0, "s", "Simulated end time.", positive=True)
+    cfl: float = _key(0.2, "-", "CFL coefficient of the variable time step (schemes.md §10.1).",
+                      positive=True)
+    dt_min_coef: float = _key(0.05, "-", "Smallest allowed dt as a fraction of h/c0; a smaller "
+                              "CFL dt is raised to it and counted.", positive=True)
+    max_steps: int = _key(0, "-", "Stop after this many steps (0 = no limit).", minimum=0)
+
+
+@dataclass(frozen=True)
+class OutputSection:
+    timeseries_every: float = _key(0.01, "s", "Interval of the diagnostics rows in "
+                                   "OUT/timeseries.h5.", positive=True)
+    fields_every: float = _key(0.0, "s", "Interval of the particle-field snapshots in "
+                               "OUT/fields/ (0 = none; a final snapshot is always written).",
+                               minimum=0.0)
+    progress_every: float = _key(5.0, "s (wall)", "Wall-clock interval of the progress line.",
+                                 positive=True)
+
+
+@dataclass(frozen=True)
+class PhysicsSection:
+    rho0: float = _key(1000.0, "kg/m^3", "Reference density of the liquid.", positive=True)
+    gravity: tuple = _key((0.0, -9.81), "m/s^2", "Gravity (x, z) in the fixed world frame.",
+                          length=2)
+    gamma: float = _key(7.0, "-", "Exponent of the Tait equation of state.", positive=True)
+    coef_sound: float = _key(20.0, "-", "c0 = coef_sound * sqrt(|g| * H_fill) when "
+                             "sound_speed is 0.", positive=True)
+    sound_speed: float = _key(0.0, "m/s", "Numerical speed of sound c0; 0 = derive it from "
+                              "coef_sound.", minimum=0.0)
+    nu: float = _key(0.0, "m^2/s", "Kinematic viscosity of the laminar viscous term "
+                     "(0 = inviscid).", minimum=0.0)
+    alpha: float = _key(0.0, "-", "Monaghan artificial-viscosity coefficient (0 = off).",
+                        minimum=0.0)
+
+
+@dataclass(frozen=True)
+class ParticlesSection:
+    dp: float = _key(0.004, "m", "Initial particle spacing.", positive=True)
+    hdp: float = _key(2.0, "-", "Smoothing length over spacing, h = hdp * dp.", positive=True)
+
+
+@dataclass(frozen=True)
+class SchemeSection:
+    delta: float = _key(0.1, "-", "Coefficient of the Fourtakas density-diffusion term "
+                        "(schemes.md §3; 0 = off).", minimum=0.0)
+    beta0: float = _key(15.0, "-", "Coefficient of the Riemann dissipation limiter "
+                        "(schemes.md §4.1).", minimum=0.0)
+    wall_acceleration: str = _key("auto", "-", "Include the wall acceleration in the dummy-wall "
+                                  "pressure, p_w = sum (p_f + rho_f (g - a_w).r_wf) W / sum W "
+                                  "(Adami et al. 2012). 'auto' = on for moving tanks; 'off' "
+                                  "reproduces DualSPHysics+.", choices=("auto", "on", "off"))
+    skin: float = _key(0.1, "h", "Extra width of the neighbour cells beyond 2h, so one sort per "
+                       "step stays valid through the predictor (re-sorted if exceeded).",
+                       positive=True)
+
+
+@dataclass(frozen=True)
+class TankSection:
+    shape: str = _key("rectangular", "-", "Tank shape.", choices=("rectangular", "circular"))
+    length: float = _key(0.9, "m", "Rectangular tank: interior length (x).", positive=True)
+    height: float = _key(0.508, "m", "Rectangular tank: interior height (z).", positive=True)
+    x_left: float = _key(float("nan"), "m", "Rectangular tank: x of the left wall surface "
+                         "(default -length/2, i.e. centred on x = 0).")
+    closed_top: bool = _key(True, "-", "Rectangular tank: lid on top.")
+    radius: float = _key(0.15, "m", "Circular tank: inner radius.", positive=True)
+    centre: tuple = _key((0.0, 0.15), "m", "Circular tank: centre (x, z).", length=2)
+    wall_layers: int = _key(4, "-", "Layers of dummy wall particles; their thickness "
+                            "wall_layers*dp must be at least the kernel support 2h.", minimum=1)
+
+
+@dataclass(frozen=True)
+class FluidSection:
+    fill: str = _key("level", "-", "'level': water everywhere below `depth`; 'column': a "
+                     "column of `column_width` against the left wall, up to `depth`.",
+                     choices=("level", "column"))
+    depth: float = _key(0.093, "m", "Fill level above the tank bottom (the still-water depth "
+                        "H_fill used for c0 and the hydrostatic initial density).", positive=True)
+    column_width: float = _key(1.0, "m", "fill = 'column': width of the water column.",
+                               positive=True)
+    initial_velocity: str = _key("rest", "-", "'rest', or 'standing_wave': the linear first "
+                                 "mode of benchmarks.md §4 (rectangular tank).",
+                                 choices=("rest", "standing_wave"))
+    wave_epsilon: float = _key(0.1, "-", "initial_velocity = 'standing_wave': steepness "
+                               "epsilon of the wave.", minimum=0.0)
+
+
+@dataclass(frozen=True)
+class RollTableSection:
+    file: str = _key("", "-", "Roll-angle table (time [s], angle [deg]); relative paths are "
+                     "relative to the case file. Empty = no table.")
+    after_end: str = _key("hold", "-", "Past the table's end: 'hold' the last angle, or 'fit' "
+                          "a sinusoid fitted to the table from `fit_from` on.",
+                          choices=("hold", "fit"))
+    fit_from: float = _key(1.0, "s", "Start of the window of the sinusoid fit.", minimum=0.0)
+    derivative_step: float = _key(1e-3, "s", "Step of the centred differences that give the "
+                                  "angular velocity and acceleration of the table motion.",
+                                  positive=True)
+
+
+@dataclass(frozen=True)
+class HarmonicSection:
+    amplitude: float = _key(0.0, "m or deg", "Amplitude (metres for sway/heave, degrees for "
+                            "roll); 0 = this motion is off.")
+    period: float = _key(1.0, "s", "Period.", positive=True)
+    phase: float = _key(0.0, "deg", "Phase at t = 0.")
+    ramp_periods: float = _key(0.0, "-", "Smooth start-up ramp 0.5(1-cos(pi t / (n T))) over "
+                               "n periods (0 = none).", minimum=0.0)
+
+
+@dataclass(frozen=True)
+class MotionSection:
+    pivot: tuple = _key((0.0, 0.0), "m", "Centre of rotation in the tank frame (x, z).", length=2)
+    roll_table: RollTableSection = field(default_factory=RollTableSection)
+    roll: HarmonicSection = field(default_factory=HarmonicSection)
+    sway: HarmonicSection = field(default_factory=HarmonicSection)
+    heave: HarmonicSection = field(default_factory=HarmonicSection)
+
+
+@dataclass(frozen=True)
+class LimitsSection:
+    rho_min_ratio: float = _key(0.7, "-", "Fluid particles with rho < ratio*rho0 are removed.",
+                                positive=True)
+    rho_max_ratio: float = _key(1.3, "-", "Fluid particles with rho > ratio*rho0 are removed.",
+                                positive=True)
+    max_lost_fraction: float = _key(0.01, "-", "The run stops (exit 3) when more than this "
+                                    "fraction of the fluid particles has been removed.",
+                                    minimum=0.0)
+    domain_margin: float = _key(0.05, "m", "Margin of the simulation domain around the swept "
+                                "tank; particles leaving the domain are removed.", minimum=0.0)
+
+
+@dataclass(frozen=True)
+class ProbeSection:
+    name: str = _key("probe", "-", "Name; the time series gets `pressure_<name>`.")
+    x: float = _key(0.0, "m", "Tank-frame x of the pressure probe.")
+    z: float = _key(0.0, "m", "Tank-frame z of the pressure probe.")
+
+
+@dataclass(frozen=True)
+class GaugeSection:
+    name: str = _key("gauge", "-", "Name; the time series gets `elevation_<name>`.")
+    x: float = _key(0.0, "m", "Tank-frame x of the vertical line along which the free-surface "
+                    "elevation (tank-frame z) is measured.")
+
+
+@dataclass(frozen=True)
+class Case:
+    case: CaseSection = field(default_factory=CaseSection)
+    time: TimeSection = field(default_factory=TimeSection)
+    output: OutputSection = field(default_factory=OutputSection)
+    physics: PhysicsSection = field(default_factory=PhysicsSection)
+    particles: ParticlesSection = field(default_factory=ParticlesSection)
+    scheme: SchemeSection = field(default_factory=SchemeSection)
+    tank: TankSection = field(default_factory=TankSection)
+    fluid: FluidSection = field(default_factory=FluidSection)
+    motion: MotionSection = field(default_factory=MotionSection)
+    limits: LimitsSection = field(default_factory=LimitsSection)
+    probes: tuple = ()   # of ProbeSection, TOML [[probes]]
+    gauges: tuple = ()   # of GaugeSection, TOML [[gauges]]
+    source_dir: str = "."  # directory of the case file, for relative paths (not a key)
+
+
+_LISTS = {"probes": ProbeSection, "gauges": GaugeSection}
+
+
+# ---------------------------------------------------------------------------------------
+# Loading and validation
+# ---------------------------------------------------------------------------------------
+
+def _type_name(t):
+    return {float: "a number", int: "an integer", bool: "true or false", str: "a string",
+            tuple: "a list"}.get(t, str(t))
+
+
+def _coerce(path, value, f):
+    t = f.type if isinstance(f.type, type) else {"float": float, "int": int, "bool": bool,
+                                                  "str": str, "tuple": tuple}[f.type]
+    md = f.metadata
+    if t is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CaseError(f"{path}: expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value) and not (math.isnan(value) and math.isnan(f.default)):
+            raise CaseError(f"{path}: must be finite, got {value!r}")
+    elif t is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CaseError(f"{path}: expected an integer, got {value!r}")
+    elif t is bool:
+        if not isinstance(value, bool):
+            raise CaseError(f"{path}: expected true or false, got {value!r}")
+    elif t is str:
+        if not isinstance(value, str):
+            raise CaseError(f"{path}: expected a string, got {value!r}")
+        if md.get("choices") and value not in md["choices"]:
+            raise CaseError(f"{path}: must be one of {', '.join(map(repr, md['choices']))}, "
+                            f"got {value!r}")
+    elif t is tuple:
+        n = md.get("length")
+        if not isinstance(value, (list, tuple)) or (n and len(value) != n) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            raise CaseError(f"{path}: expected a list of {n} numbers, got {value!r}")
+        value = tuple(float(v) for v in value)
+    if md.get("positive") and not value > 0:
+        raise CaseError(f"{path}: must be > 0, got {value!r}")
+    if md.get("minimum") is not None and value < md["minimum"]:
+        raise CaseError(f"{path}: must be >= {md['minimum']}, got {value!r}")
+    return value
+
+
+def _build(cls, raw, prefix):
+    if not isinstance(raw, dict):
+        raise CaseError(f"{prefix}: expected a table, got {raw!r}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    for k in raw:
+        if k not in known:
+            raise CaseError(f"{prefix}.{k}: unknown key" if prefix else f"{k}: unknown section")
+    kwargs = {}
+    for name, f in known.items():
+        if name not in raw:
+            continue
+        path = f"{prefix}.{name}" if prefix else name
+        if dataclasses.is_dataclass(f.default_factory if f.default_factory is not
+                                    dataclasses.MISSING else None):
+            kwargs[name] = _build(f.default_factory, raw[name], path)
+        else:
+            kwargs[name] = _coerce(path, raw[name], f)
+    return cls(**kwargs)
+
+
+def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
+    raw = dict(raw)
+    raw.pop("derived", None)   # written by `parsph run` into OUT/run.toml; re-derived on load
+    sections = {}
+    for name, f in ((f.name, f) for f in dataclasses.fields(Case)):
+        if name == "source_dir" or name not in raw:
+            continue
+        if name in _LISTS:
+            items = raw[name]
+            if not isinstance(items, list):
+                raise CaseError(f"{name}: expected an array of tables ([[{name}]])")
+            sections[name] = tuple(_build(_LISTS[name], it, f"{name}[{i}]")
+                                   for i, it in enumerate(items))
+        else:
+            sections[name] = _build(f.default_factory, raw[name], name)
+    for k in raw:
+        if k not in {f.name for f in dataclasses.fields(Case)} or k == "source_dir":
+            raise CaseError(f"{k}: unknown section")
+    case = Case(**sections, source_dir=str(source_dir))
+    names = [p.name for p in case.probes] + [g.name for g in case.gauges]
+    if len(set(names)) != len(names):
+        raise CaseError("probes/gauges: names must be unique")
+    derive(case)  # validates the combination of keys
+    return case
+
+
+def parse_override(text: str):
+    """`section.key=value` -> (['section', 'key'], value); value parsed as TOML, else str."""
+    if "=" not in text:
+        raise CaseError(f"--set {text}: expected section.key=value")
+    key, value = text.split("=", 1)
+    parts = key.strip().split(".")
+    if len(parts) < 2 or not all(parts):
+        raise CaseError(f"--set {text}: the key must be section.key")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return parts, parsed
+
+
+def apply_overrides(raw: dict, overrides) -> dict:
+    raw = _deepcopy(raw)
+    for text in overrides or ():
+        parts, value = parse_override(text)
+        node = raw
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise CaseError(f"--set {text}: {p} is not a section")
+        node[parts[-1]] = value
+    return raw
+
+
+def _deepcopy(d):
+    if isinstance(d, dict):
+        return {k: _deepcopy(v) for k, v in d.items()}
+    if isinstance(d, list):
+        return [_deepcopy(v) for v in d]
+    return d
+
+
+def read_case_raw(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CaseError(f"{path}: case file not found")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError(f"{path}: not valid TOML ({e})") from None
+
+
+def load_case(path, overrides=()) -> Case:
+    raw = apply_overrides(read_case_raw(path), overrides)
+    return case_from_dict(raw, source_dir=str(Path(path).resolve().parent))
+
+
+def case_to_dict(case: Case) -> dict:
+    out = {}
+    for f in dataclasses.fields(Case):
+        if f.name == "source_dir":
+            continue
+        v = getattr(case, f.name)
+        if f.name in _LISTS:
+            out[f.name] = [dataclasses.asdict(x) for x in v]
+        else:
+            out[f.name] = dataclasses.asdict(v)
+    return _listify(out)
+
+
+def _listify(d):
+    if isinstance(d, dict):
+        return {k: _listify(v) for k, v in d.items()}
+    if isinstance(d, (list, tuple)):
+        return [_listify(v) for v in d]
+    return d
+
+
+# ---------------------------------------------------------------------------------------
+# Derived constants: the one place
+# ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Derived:
+    h: float                 # smoothing length [m]
+    support: float           # kernel support radius 2h [m]
+    cell_size: float         # neighbour cell size 2h(1 + skin/2) [m]
+    mass: float              # particle mass rho0 dp^2 (2-D, per metre of span) [kg/m]
+    g_abs: float             # |g| [m/s^2]
+    fill_depth: float        # H_fill [m]
+    c0: float                # numerical speed of sound [m/s]
+    B: float                 # Tait constant c0^2 rho0 / gamma [Pa]
+    eta2: float              # (0.1 h)^2 regularisation [m^2]
+    ddt_coef: float          # delta * 2h * c0 [m^2/s]
+    ddt_gz: float            # rho0 |g_z| / B [1/m]
+    hpdc_rate: float         # pi c0 / (2h) [1/s]
+    dt_sound: float          # cfl * h / c0, the acoustic dt limit at rest [s]
+    dt_min: float            # dt_min_coef * h / c0 [s]
+    move_limit: float        # 0.9 * 2h: largest displacement of one step [m]
+    rho_min: float           # [kg/m^3]
+    rho_max: float           # [kg/m^3]
+    wall_acceleration: bool  # dummy-wall pressure includes -a_wall
+
+
+def derive(case: Case) -> Derived:
+    p, ph, tk = case.particles, case.physics, case.tank
+    h = p.hdp * p.dp
+    support = 2.0 * h
+    g_abs = math.hypot(*ph.gravity)
+    fill_depth = case.fluid.depth
+    if tk.shape == "rectangular":
+        if fill_depth > tk.height:
+            raise CaseError(f"fluid.depth = {fill_depth} m is above the tank height "
+                            f"tank.height = {tk.height} m")
+        if case.fluid.fill == "column" and case.fluid.column_width > tk.length:
+            raise CaseError(f"fluid.column_width = {case.fluid.column_width} m is wider than "
+                            f"tank.length = {tk.length} m")
+    else:
+        if fill_depth > 2 * tk.radius:
+            raise CaseError(f"fluid.depth = {fill_depth} m exceeds the tank diameter "
+                            f"{2 * tk.radius} m")
+        if case.fluid.initial_velocity != "rest":
+            raise CaseError("fluid.initial_velocity: 'standing_wave' needs tank.shape = "
+                            "'rectangular'")
+        if case.fluid.fill != "level":
+            raise CaseError("fluid.fill: 'column' needs tank.shape = 'rectangular'")
+    if tk.wall_layers * p.dp < support * (1 - 1e-9):
+        raise CaseError(f"tank.wall_layers = {tk.wall_layers}: the wall is "
+                        f"{tk.wall_layers * p.dp:g} m thick, thinner than the kernel support "
+                        f"2h = {support:g} m (need at least {math.ceil(support / p.dp - 1e-9)})")
+    if ph.sound_speed > 0:
+        c0 = ph.sound_speed
+    else:
+        if g_abs == 0:
+            raise CaseError("physics.sound_speed: must be given when gravity is zero")
+        c0 = ph.coef_sound * math.sqrt(g_abs * fill_depth)
+    B = c0 * c0 * ph.rho0 / ph.gamma
+    lim = case.limits
+    if not lim.rho_min_ratio < 1.0 < lim.rho_max_ratio:
+        raise CaseError("limits.rho_min_ratio < 1 < limits.rho_max_ratio is required")
+    moving = motion_is_moving(case)
+    wa = case.scheme.wall_acceleration
+    return Derived(
+        h=h, support=support, cell_size=support + case.scheme.skin * h,
+        mass=ph.rho0 * p.dp ** 2, g_abs=g_abs, fill_depth=fill_depth, c0=c0, B=B,
+        eta2=(0.1 * h) ** 2, ddt_coef=case.scheme.delta * support * c0,
+        ddt_gz=ph.rho0 * abs(ph.gravity[1]) / B, hpdc_rate=math.pi * c0 / support,
+        dt_sound=case.time.cfl * h / c0, dt_min=case.time.dt_min_coef * h / c0,
+        move_limit=0.9 * support, rho_min=lim.rho_min_ratio * ph.rho0,
+        rho_max=lim.rho_max_ratio * ph.rho0,
+        wall_acceleration=(wa == "on") or (wa == "auto" and moving))
+
+
+def motion_is_moving(case: Case) -> bool:
+    m = case.motion
+    return bool(m.roll_table.file) or any(s.amplitude != 0 for s in (m.roll, m.sway, m.heave))
+
+
+def tank_x_left(case: Case) -> float:
+    tk = case.tank
+    return -0.5 * tk.length if math.isnan(tk.x_left) else tk.x_left
+
+
+def resolve_path(case: Case, name: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else Path(case.source_dir) / p
+
+
+# ---------------------------------------------------------------------------------------
+# TOML writer (the resolved case, OUT/run.toml) and the key reference (docs/case-file.md)
+# ---------------------------------------------------------------------------------------
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        if isinstance(v, float) and math.isnan(v):
+            return "nan"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(v)
+
+
+def to_toml(d: dict, prefix="") -> str:
+    lines, tables = [], []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append((k, v))
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                body = to_toml(item)
+                tables.append(("[" + k + "]", None, body))
+        else:
+            lines.append(f"{k} = {_toml_value(v)}")
+    out = "\n".join(lines) + ("\n" if lines else "")
+    for t in tables:
+        if len(t) == 3:
+            out += f"\n[[{prefix}{t[0][1:-1]}]]\n" + t[2]
+        else:
+            k, v = t
+            out += f"\n[{prefix}{k}]\n" + to_toml(v, prefix=f"{prefix}{k}.")
+    return out
+
+
+def case_reference_markdown() -> str:
+    out = ["# Case-file reference", "",
+           "Generated from `parsph/config.py` by `python -m parsph.config > docs/case-file.md`;",
+           "a test checks that this file is up to date. Case files are TOML. Every key is",
+           "optional; a key not listed here is an error. Any key can be overridden on the",
+           "command line with `--set section.key=value` (value in TOML syntax).", ""]
+
+    def section(cls, title):
+        out.extend([f"## `[{title}]`", ""])
+        doc = {"case": "Identification.", "time": "Time integration and stop conditions.",
+               "output": "What is written, how often.",
+               "physics": "Liquid properties, gravity, EOS.",
+               "particles": "Resolution.", "scheme": "The numerical scheme (δR-SPH).",
+               "tank": "Tank geometry, in the tank frame (x right, z up, bottom at z = 0).",
+               "fluid": "Initial liquid.",
+               "motion": "Prescribed tank motion: x = R(θ)(X − pivot) + pivot + (sway, heave); "
+                         "θ = table roll + harmonic roll.",
+               "motion.roll_table": "Roll angle from a table (linear interpolation).",
+               "motion.roll": "Harmonic roll (amplitude in degrees).",
+               "motion.sway": "Harmonic horizontal displacement (amplitude in m).",
+               "motion.heave": "Harmonic vertical displacement (amplitude in m).",
+               "limits": "Particle removal and the lost-particle stop.",
+               "probes": "Array of tables `[[probes]]`: pressure probes fixed to the tank.",
+               "gauges": "Array of tables `[[gauges]]`: free-surface gauges fixed to the tank."}
+        if title in doc:
+            out.extend([doc[title], ""])
+        out.append("| key | default | unit | meaning |")
+        out.append("|---|---|---|---|")
+        subs = []
+        for f in dataclasses.fields(cls):
+            if f.default_factory is not dataclasses.MISSING:
+                subs.append((f.default_factory, f"{title}.{f.name}"))
+                continue
+            md = f.metadata
+            meaning = md.get("doc", "")
+            if md.get("choices"):
+                meaning += " One of " + ", ".join(f"`{c}`" for c in md["choices"]) + "."
+            default = f.default
+            dtext = "−length/2" if isinstance(default, float) and math.isnan(default) else \
+                _toml_value(default)
+            out.append(f"| `{f.name}` | `{dtext}` | {md.get('unit', '')} | {meaning} |")
+        out.append("")
+        for cls2, t2 in subs:
+            section(cls2, t2)
+
+    for f in dataclasses.fields(Case):
+        if f.name == "source_dir":
+            continue
+        cls = _LISTS.get(f.name) or f.default_factory
+        section(cls, f.name)
+    out += ["## Derived constants", "",
+            "Derived by `parsph.config.derive` (printed by `parsph info`, written to the",
+            "`[derived]` table of `OUT/run.toml`):", ""]
+    for name, comment in _derived_comments().items():
+        out.append(f"- `{name}`: {comment}")
+    out.append("")
+    return "\n".join(out)
+
+
+def _derived_comments() -> dict:
+    import inspect
+    src = inspect.getsource(Derived)
+    return {m.group(1): m.group(2).strip() for m in
+            re.finditer(r"^\s+(\w+): \w+\s+# (.*)$", src, re.M)}
+
+
+if __name__ == "__main__":
+    print(case_reference_markdown(), end="")

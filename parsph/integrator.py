@@ -1,0 +1,201 @@
+"""One symplectic time step (schemes.md §10.2) over the Domain interface.
+
+    state at t^n, sorted, with its preinteraction (L, normals, categories, diagnostics)
+    predictor:  walls at t^n       -> dummy-wall BC -> fluid interaction -> half-step update
+                walls at t^n+dt/2  -> (re-sort only if a particle moved past the skin)
+    corrector:  dummy-wall BC -> fluid interaction -> full-step update
+    walls at t^{n+1} -> sort -> preinteraction for the next step -> dt^{n+1}
+
+Unlike DualSPHysics+ the first step already uses the CFL dt (an interaction at t = 0
+gives it), and the walls sit at x_w(t) = T(t) x_w(0) with their exact velocity and
+acceleration at each stage time instead of a lagged chord velocity.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .config import Case, Derived
+from .kernels import FLUID, LOST, WALL
+from .kernels.eos import root_series, tait_pressure
+from .kernels.fluid import dummy_wall_pressure, fluid_interaction
+from .kernels.integration import corrector_update, predictor_update
+from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
+from .kernels.wendland import kernel_constants
+
+LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
+                3: "left the domain", 4: "non-finite state"}
+
+
+class RunStopped(RuntimeError):
+    """The run cannot go on (too many lost particles, NaN everywhere): message for the user."""
+
+
+class Solver:
+    def __init__(self, case: Case, derived: Derived, particles, motion, domain,
+                 time=0.0, step=0, dt=None, rhoref=None, n_lost=0):
+        self.case, self.d, self.p, self.motion, self.domain = case, derived, particles, motion, domain
+        self.grid = domain.grid
+        self.time = float(time)
+        self.step_count = int(step)
+        self.n_lost = int(n_lost)
+        self.n_dt_min = 0
+        self.lost_log = []
+        h = derived.h
+        self.inv_h = 1.0 / h
+        self.w_a, self.f_coef, self.w0 = kernel_constants(h)
+        self.support2 = derived.support ** 2
+        self.series = root_series(case.physics.gamma)
+        self.gx, self.gz = case.physics.gravity
+        self.hpdc = False
+        self.n0 = 0
+        lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
+        self.box = (lo[0], lo[1], hi[0], hi[1])
+        self.place_walls(self.time)
+        self.sort()
+        self.preinteraction()
+        self.rhoref = float(rhoref) if rhoref is not None else self.initial_rhoref()
+        self.n_fluid_initial = int(domain.allsum(int((self.p.kind == FLUID).sum()))) + self.n_lost
+        self.dt = float(dt) if dt is not None else self.stage_interaction()
+
+    # ---- pieces of the step ----------------------------------------------------------
+
+    def cells(self):
+        p, g = self.p, self.grid
+        return p.cell_x, p.cell_z, self.domain.cell_start, g.ncx, g.ncz
+
+    def place_walls(self, t):
+        p = self.p
+        w = p.kind == WALL
+        if self.motion.is_moving:
+            x, v, a = self.motion.place(p.pos_ref[w], t)
+            p.pos[w] = x
+            p.vel[w] = v
+            p.wall_acc[w] = a if self.d.wall_acceleration else 0.0
+            p.normal[w] = self.motion.rotate_vectors(p.normal_ref[w], t)
+        else:
+            p.pos[w] = p.pos_ref[w]
+            p.normal[w] = p.normal_ref[w]
+
+    def sort(self):
+        self.domain.sort(self.p)
+
+    def preinteraction(self):
+        """L matrix, normals, categories and the start-of-step diagnostics (§8, §11)."""
+        p, d = self.p, self.d
+        surface_pass_a(p.pos, p.vel, p.rho, p.mass, p.kind, *self.cells(), self.inv_h,
+                       self.w_a, self.f_coef, self.support2, d.mass, p.corr, p.conc,
+                       p.posdiv, p.n_fluid_nb, p.wall_dist, p.kernel_sum, p.divu)
+        self.domain.refresh(p, "conc")
+        fluid = p.kind[self.domain.owned(p)] == FLUID
+        local_n0 = int(p.n_fluid_nb[self.domain.owned(p)][fluid].max()) if fluid.any() else 0
+        self.n0 = self.domain.allmax(local_n0)
+        surface_pass_b(p.pos, p.rho, p.mass, p.kind, p.conc, p.corr, p.posdiv, p.n_fluid_nb,
+                       float(self.n0), *self.cells(), d.h, self.inv_h, self.f_coef,
+                       self.support2, p.normal, p.cat)
+        self.domain.refresh(p, "cat")
+        surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), d.support,
+                       self.case.particles.dp, p.cat_tmp)
+        p.cat[:] = p.cat_tmp
+
+    def initial_rhoref(self):
+        """rhoref = max over fluid of the kernel-sum density at t = 0 (§2.3)."""
+        p = self.p
+        own = self.domain.owned(p)
+        fluid = p.kind[own] == FLUID
+        return float(self.domain.allmax(float(p.kernel_sum[own][fluid].max())))
+
+    def stage_interaction(self):
+        """Pressures, dummy-wall BC and the fluid interaction at the current stage; returns
+        the CFL time step of §10.1 for this stage."""
+        p, d, ph = self.p, self.d, self.case.physics
+        tait_pressure(p.rho, ph.rho0, d.B, ph.gamma, p.press)
+        dummy_wall_pressure(p.pos, p.rho, p.press, p.kind, p.wall_acc, *self.cells(),
+                            self.inv_h, self.w_a, self.support2, self.gx, self.gz, ph.rho0,
+                            d.B, 1.0 / ph.gamma)
+        self.domain.refresh(p, "press", "rho")
+        fluid_interaction(p.pos, p.vel, p.rho, p.press, p.mass, p.psi, p.kind, p.cat, p.normal,
+                          *self.cells(), d.h, self.inv_h, self.f_coef, self.support2, d.eta2,
+                          d.c0, ph.rho0, d.B, self.series, self.gx, self.gz,
+                          self.case.scheme.beta0, d.ddt_coef, d.ddt_gz, ph.alpha, ph.nu,
+                          self.hpdc, d.hpdc_rate, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
+        return self.cfl_dt()
+
+    def cfl_dt(self):
+        p, d = self.p, self.d
+        own = self.domain.owned(p)
+        f = p.kind[own] == FLUID
+        if f.any():
+            acc = p.acc[own][f]
+            vel = p.vel[own][f]
+            ace_max = float(np.sqrt((acc * acc).sum(axis=1)).max())
+            vel_max = float(np.sqrt((vel * vel).sum(axis=1)).max())
+            visc_max = float(p.viscdt[own][f].max())
+        else:
+            ace_max = vel_max = visc_max = 0.0
+        ace_max = self.domain.allmax(ace_max)
+        vel_max = self.domain.allmax(vel_max)
+        visc_max = self.domain.allmax(visc_max)
+        dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf
+        dt2 = d.h / (max(d.c0, 10.0 * vel_max) + d.h * visc_max)
+        dt = self.case.time.cfl * min(dt1, dt2)
+        if dt < d.dt_min:
+            self.n_dt_min += 1
+            dt = d.dt_min
+        return dt
+
+    # ---- the step ----------------------------------------------------------------------
+
+    def step(self):
+        p, d = self.p, self.d
+        dt = self.dt
+        t0 = self.time
+        fl = p.kind == FLUID
+        p.pos_n[:] = p.pos
+        p.vel_n[:] = p.vel
+        p.rho_n[:] = p.rho
+        p.psi_n[:] = p.psi
+        dt_p = self.stage_interaction()
+        predictor_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
+                         p.psi_n, p.acc, p.drho, p.dpsi, self.gx, self.gz, dt)
+        self.place_walls(t0 + 0.5 * dt)
+        moved = p.pos - p.pos_sorted
+        local = float(np.sqrt((moved * moved).sum(axis=1)).max()) if p.n else 0.0
+        if self.domain.allmax(local) > 0.5 * (d.cell_size - d.support):
+            self.sort()
+        dt_c = self.stage_interaction()
+        shift = np.zeros_like(p.pos)
+        lost_reason = np.zeros(p.n, dtype=np.int8)
+        lo_x, lo_z, hi_x, hi_z = self.box
+        corrector_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
+                         p.psi_n, p.acc, p.drho, p.dpsi, shift, self.gx, self.gz, dt,
+                         d.rho_min, d.rho_max, d.move_limit, lo_x, lo_z, hi_x, hi_z,
+                         lost_reason)
+        w = p.kind == WALL
+        np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
+        self.time = t0 + dt
+        self.step_count += 1
+        self.account_lost(lost_reason)
+        self.place_walls(self.time)
+        self.sort()
+        self.preinteraction()
+        self.dt = min(dt_p, dt_c)
+        del fl
+
+    def account_lost(self, lost_reason):
+        own = self.domain.owned(self.p)
+        counts = np.bincount(lost_reason[own], minlength=5)
+        counts = [int(self.domain.allsum(int(c))) for c in counts]
+        n_new = sum(counts[1:])
+        if n_new == 0:
+            return
+        self.n_lost += n_new
+        why = ", ".join(f"{counts[k]} {LOST_REASONS[k]}" for k in range(1, 5) if counts[k])
+        self.lost_log.append(f"t = {self.time:.6f} s, step {self.step_count}: removed "
+                             f"{n_new} fluid particle(s) ({why}); {self.n_lost} lost in all")
+        limit = self.case.limits.max_lost_fraction
+        if self.n_lost > limit * self.n_fluid_initial:
+            raise RunStopped(f"{self.n_lost} of {self.n_fluid_initial} fluid particles lost "
+                             f"({100.0 * self.n_lost / self.n_fluid_initial:.2f} %), more than "
+                             f"limits.max_lost_fraction = {limit}")

@@ -1,0 +1,244 @@
+"""Particle field snapshots for ParaView (``OUT/fields/``).
+
+Per snapshot ``k`` (``fields_{k:06d}``)::
+
+    fields_000007.h5    root datasets, one row per particle (N rows):
+                          pos       (N, 2)  the code's (x, z) positions, as given (float)
+                          pos3      (N, 3)  (x, 0, z): geometry for ParaView, whose view of
+                                            the 2-D plane is then the x-z plane
+                          <scalar>  (N,)    any dtype: float, int, bool (stored as uint8)
+                          <vector>  (N, 3)  a 2-D vector (vx, vz) given as (N, 2) is stored
+                                            padded as (vx, 0, vz), matching pos3
+                        attributes: time, index, n_particles, format = "parsph-fields",
+                        format_version = 1, vector_fields (names of the padded vectors)
+    fields_000007.xmf   XDMF 3 description: Polyvertex topology, XYZ geometry from /pos3,
+                        one node-centred Attribute (Scalar or Vector) per other dataset
+
+and, rewritten after every snapshot::
+
+    fields.xmf          temporal collection xi:including the Grid of every snapshot
+                        (open this one in ParaView, "XDMF Reader" or "Xdmf3 Reader")
+    index.json          {"format": "parsph-fields-index", "format_version": 1,
+                         "snapshots": [{"index": k, "time": t, "file": "fields_0000kk.h5"}, ...]}
+
+All files are written atomically.  On a restart, writing snapshot ``k`` drops every entry
+with index >= k from the collection and the index (their files are overwritten as the run
+reaches them again; stale ones beyond are left on disk but no longer referenced).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+
+import h5py
+import numpy as np
+
+from .state import StateFileError, _err, atomic_path, write_text_atomic
+
+__all__ = ["FORMAT", "FORMAT_VERSION", "INDEX_FORMAT", "write_fields", "read_index",
+           "snapshot_name"]
+
+FORMAT = "parsph-fields"
+FORMAT_VERSION = 1
+INDEX_FORMAT = "parsph-fields-index"
+FIELDS_DIR = "fields"
+INDEX_FILE = "index.json"
+COLLECTION_FILE = "fields.xmf"
+XDMF_VERSION = "3.0"
+XINCLUDE_NS = "http://www.w3.org/2001/XInclude"
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_.+-]*$")
+_SNAP_RE = re.compile(r"^fields_(\d{6,})\.h5$")
+
+
+def snapshot_name(index: int) -> str:
+    """Base name (no extension) of snapshot ``index``: ``fields_{index:06d}``."""
+    return f"fields_{index:06d}"
+
+
+def _storable(name: str, arr: np.ndarray) -> np.ndarray:
+    """Cast to a dtype that both ParaView XDMF readers understand."""
+    k, size = arr.dtype.kind, arr.dtype.itemsize
+    if k == "b":
+        return arr.astype(np.uint8)
+    if k == "f":
+        return arr.astype(np.float32) if size < 4 else arr
+    if k == "i":
+        return arr if size in (1, 4, 8) else arr.astype(np.int32)
+    if k == "u":
+        if size in (1, 4):
+            return arr
+        if size == 2:
+            return arr.astype(np.int32)
+        if arr.size and arr.max() > np.iinfo(np.int64).max:
+            raise ValueError(f"field {name!r}: uint64 values do not fit in int64")
+        return arr.astype(np.int64)
+    raise ValueError(f"field {name!r}: unsupported dtype {arr.dtype}")
+
+
+def _number_type(dtype: np.dtype) -> tuple[str, int]:
+    k, size = dtype.kind, dtype.itemsize
+    if k == "f":
+        return "Float", size
+    if size == 1:
+        return ("Char" if k == "i" else "UChar"), 1
+    return ("Int" if k == "i" else "UInt"), size
+
+
+def _prepare(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str], int]:
+    if "pos" not in fields:
+        raise ValueError("fields must contain 'pos' (N, 2)")
+    pos = np.asarray(fields["pos"])
+    if pos.ndim != 2 or pos.shape[1] != 2:
+        raise ValueError(f"pos must have shape (N, 2), got {pos.shape}")
+    if pos.dtype.kind != "f" or pos.dtype.itemsize < 4:
+        pos = pos.astype(np.float64)
+    n = pos.shape[0]
+    pos3 = np.zeros((n, 3), dtype=pos.dtype)
+    pos3[:, 0], pos3[:, 2] = pos[:, 0], pos[:, 1]
+    out = {"pos": np.ascontiguousarray(pos), "pos3": pos3}
+    vectors = []
+    for name, value in fields.items():
+        if name == "pos":
+            continue
+        if not isinstance(name, str) or not _NAME_RE.match(name) or name == "pos3":
+            raise ValueError(f"bad field name {name!r} (letters, digits, _ . + -; 'pos3' reserved)")
+        arr = np.asarray(value)
+        if arr.ndim == 1 and arr.shape[0] == n:
+            out[name] = np.ascontiguousarray(_storable(name, arr))
+        elif arr.ndim == 2 and arr.shape == (n, 2):
+            arr = _storable(name, arr)
+            padded = np.zeros((n, 3), dtype=arr.dtype)
+            padded[:, 0], padded[:, 2] = arr[:, 0], arr[:, 1]
+            out[name] = padded
+            vectors.append(name)
+        else:
+            raise ValueError(f"field {name!r} has shape {arr.shape}; expected ({n},) or ({n}, 2)")
+    return out, vectors, n
+
+
+def _data_item(parent: ET.Element, h5name: str, dsname: str, arr: np.ndarray) -> None:
+    ntype, prec = _number_type(arr.dtype)
+    item = ET.SubElement(parent, "DataItem", {
+        "Dimensions": " ".join(str(d) for d in arr.shape),
+        "NumberType": ntype, "Precision": str(prec), "Format": "HDF"})
+    item.text = f"{h5name}:/{dsname}"
+
+
+def _to_xml(root: ET.Element) -> str:
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _snapshot_xmf(base: str, time: float, data: dict[str, np.ndarray], n: int) -> str:
+    root = ET.Element("Xdmf", {"Version": XDMF_VERSION})
+    grid = ET.SubElement(ET.SubElement(root, "Domain"), "Grid",
+                         {"Name": base, "GridType": "Uniform"})
+    ET.SubElement(grid, "Time", {"Value": repr(float(time))})
+    ET.SubElement(grid, "Topology", {"TopologyType": "Polyvertex", "NumberOfElements": str(n)})
+    geom = ET.SubElement(grid, "Geometry", {"GeometryType": "XYZ"})
+    h5name = base + ".h5"
+    _data_item(geom, h5name, "pos3", data["pos3"])
+    for name, arr in data.items():
+        if name in ("pos", "pos3"):
+            continue
+        attr = ET.SubElement(grid, "Attribute", {
+            "Name": name, "AttributeType": "Scalar" if arr.ndim == 1 else "Vector",
+            "Center": "Node"})
+        _data_item(attr, h5name, name, arr)
+    return _to_xml(root)
+
+
+def _collection_xmf(entries: list[dict]) -> str:
+    root = ET.Element("Xdmf", {"Version": XDMF_VERSION, "xmlns:xi": XINCLUDE_NS})
+    coll = ET.SubElement(ET.SubElement(root, "Domain"), "Grid", {
+        "Name": "particles", "GridType": "Collection", "CollectionType": "Temporal"})
+    for e in entries:
+        ET.SubElement(coll, "xi:include", {
+            "href": os.path.splitext(e["file"])[0] + ".xmf",
+            "xpointer": "xpointer(//Xdmf/Domain/Grid)"})
+    return _to_xml(root)
+
+
+def _scan_snapshots(fields_dir: str) -> list[dict]:
+    """Rebuild index entries from the snapshot files on disk (when index.json is missing)."""
+    entries = []
+    for fname in sorted(os.listdir(fields_dir)):
+        m = _SNAP_RE.match(fname)
+        if not m or not os.path.exists(os.path.join(fields_dir, fname[:-3] + ".xmf")):
+            continue
+        try:
+            with h5py.File(os.path.join(fields_dir, fname), "r") as f:
+                t = float(f.attrs["time"])
+        except (OSError, KeyError):
+            continue
+        entries.append({"index": int(m.group(1)), "time": t, "file": fname})
+    return entries
+
+
+def read_index(out_dir) -> list[dict]:
+    """Entries ``{"index", "time", "file"}`` of ``out_dir/fields/index.json``, by index.
+    (``file`` is relative to ``out_dir/fields``.)"""
+    path = os.path.join(os.fspath(out_dir), FIELDS_DIR, INDEX_FILE)
+    if not os.path.isfile(path):
+        raise _err(path, "no such file")
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise _err(path, f"unreadable fields index ({exc})") from None
+    if not isinstance(doc, dict) or doc.get("format") != INDEX_FORMAT:
+        raise _err(path, f"not a {INDEX_FORMAT} file")
+    if doc.get("format_version") != FORMAT_VERSION:
+        raise _err(path, f"unsupported format_version {doc.get('format_version')!r}")
+    try:
+        entries = [{"index": int(e["index"]), "time": float(e["time"]), "file": str(e["file"])}
+                   for e in doc["snapshots"]]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise _err(path, f"malformed snapshots list ({exc!r})") from None
+    return sorted(entries, key=lambda e: e["index"])
+
+
+def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarray]) -> None:
+    """Write snapshot ``index`` at ``time`` into ``out_dir/fields`` (layout in the module
+    docstring) and rewrite the temporal collection ``fields.xmf`` and ``index.json``."""
+    if isinstance(index, bool) or int(index) != index or index < 0:
+        raise ValueError(f"index must be a non-negative integer (got {index!r})")
+    index = int(index)
+    time = float(time)
+    if not math.isfinite(time):
+        raise ValueError(f"time must be finite (got {time!r})")
+    data, vectors, n = _prepare(fields)
+
+    fields_dir = os.path.join(os.fspath(out_dir), FIELDS_DIR)
+    os.makedirs(fields_dir, exist_ok=True)
+    base = snapshot_name(index)
+
+    with atomic_path(os.path.join(fields_dir, base + ".h5")) as tmp:
+        with h5py.File(tmp, "w") as f:
+            for name, arr in data.items():
+                f.create_dataset(name, data=arr)
+            f.attrs["time"] = time
+            f.attrs["index"] = np.int64(index)
+            f.attrs["n_particles"] = np.int64(n)
+            f.attrs["format"] = FORMAT
+            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+            f.attrs["vector_fields"] = np.array(vectors, dtype=h5py.string_dtype())
+    write_text_atomic(os.path.join(fields_dir, base + ".xmf"), _snapshot_xmf(base, time, data, n))
+
+    if os.path.exists(os.path.join(fields_dir, INDEX_FILE)):
+        entries = read_index(out_dir)
+    else:
+        entries = _scan_snapshots(fields_dir)
+    entries = [e for e in entries if e["index"] < index]
+    entries.append({"index": index, "time": time, "file": base + ".h5"})
+    doc = {"format": INDEX_FORMAT, "format_version": FORMAT_VERSION, "snapshots": entries}
+    write_text_atomic(os.path.join(fields_dir, INDEX_FILE), json.dumps(doc, indent=1) + "\n")
+    write_text_atomic(os.path.join(fields_dir, COLLECTION_FILE), _collection_xmf(entries))
+
+
+# re-export for callers that catch it from here
+__all__.append("StateFileError")

@@ -1,0 +1,47 @@
+"""The Domain interface, one rank: sorting, halo refresh (nothing to do) and reductions."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernels import LOST
+from ..neighbors import CellGrid
+
+
+class SerialDomain:
+    rank = 0
+    size = 1
+
+    def __init__(self, grid: CellGrid):
+        self.grid = grid
+        self.cell_start = None
+
+    def sort(self, particles):
+        """Drop LOST particles, order the rest by (cell, gid), rebuild the cell ranges."""
+        keep = particles.kind != LOST
+        if not keep.all():
+            particles.take(np.flatnonzero(keep))
+        order, sorted_cell = self.grid.sort_order(particles.pos, particles.gid)
+        particles.take(order)
+        particles.arrays["cell_x"] = sorted_cell % self.grid.ncx
+        particles.arrays["cell_z"] = sorted_cell // self.grid.ncx
+        particles.pos_sorted[:] = particles.pos
+        self.cell_start = self.grid.cell_start(sorted_cell)
+
+    def refresh(self, particles, *names):
+        """Bring halo copies of `names` up to date (no halo on one rank)."""
+
+    def allmax(self, value):
+        return value
+
+    def allmin(self, value):
+        return value
+
+    def allsum(self, value):
+        return value
+
+    def owned(self, particles):
+        """Index range of the particles this rank owns."""
+        return slice(0, particles.n)
+
+    def imbalance(self, particles):
+        return 1.0

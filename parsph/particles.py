@@ -1,0 +1,83 @@
+"""ParticleSet: the structure-of-arrays of one rank's particles (owned first, then halo).
+
+Two kinds of field: *state* fields are the particle state that checkpoints and final.h5
+hold (everything the next step reads); *work* fields are recomputed every step. Both are
+permuted together when the particles are re-sorted or compacted.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+# name: (dtype, trailing shape)
+STATE_FIELDS = {
+    "gid": (np.int64, ()),
+    "kind": (np.int8, ()),          # kernels.FLUID / WALL / LOST
+    "pos": (np.float64, (2,)),      # world frame [m]
+    "vel": (np.float64, (2,)),      # [m/s]
+    "rho": (np.float64, ()),        # [kg/m^3]
+    "mass": (np.float64, ()),       # [kg/m]
+    "psi": (np.float64, ()),        # HPDC scalar [m^2/s^2... Pa/(kg/m^3)]
+    "pos_ref": (np.float64, (2,)),  # tank-frame reference position (walls: x_w(0))
+    "normal_ref": (np.float64, (2,)),  # tank-frame wall normal into the liquid (walls)
+}
+
+WORK_FIELDS = {
+    "press": (np.float64, ()),
+    "normal": (np.float64, (2,)),   # walls: rotated normal_ref; fluid: -grad C / |grad C|
+    "wall_acc": (np.float64, (2,)),
+    "cat": (np.int8, ()),
+    "cat_tmp": (np.int8, ()),
+    "corr": (np.float64, (4,)),
+    "conc": (np.float64, ()),
+    "posdiv": (np.float64, ()),
+    "n_fluid_nb": (np.int64, ()),
+    "wall_dist": (np.float64, ()),
+    "kernel_sum": (np.float64, ()),
+    "divu": (np.float64, ()),
+    "acc": (np.float64, (2,)),
+    "drho": (np.float64, ()),
+    "dpsi": (np.float64, ()),
+    "viscdt": (np.float64, ()),
+    "ops_dt": (np.float64, ()),
+    "cell_x": (np.int64, ()),
+    "cell_z": (np.int64, ()),
+    "pos_sorted": (np.float64, (2,)),  # positions when last sorted (skin check)
+    "pos_n": (np.float64, (2,)),       # state at t^n, for the corrector
+    "vel_n": (np.float64, (2,)),
+    "rho_n": (np.float64, ()),
+    "psi_n": (np.float64, ()),
+}
+
+
+class ParticleSet:
+    def __init__(self, **state):
+        missing = set(STATE_FIELDS) - set(state)
+        if missing:
+            raise ValueError(f"missing particle fields: {sorted(missing)}")
+        n = len(state["gid"])
+        self.arrays = {}
+        for name, (dtype, shape) in STATE_FIELDS.items():
+            a = np.ascontiguousarray(state[name], dtype=dtype)
+            if a.shape != (n,) + shape:
+                raise ValueError(f"particle field {name}: shape {a.shape}, expected {(n,) + shape}")
+            self.arrays[name] = a
+        for name, (dtype, shape) in WORK_FIELDS.items():
+            self.arrays[name] = np.zeros((n,) + shape, dtype=dtype)
+
+    def __getattr__(self, name):
+        try:
+            return self.__dict__["arrays"][name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    @property
+    def n(self):
+        return len(self.arrays["gid"])
+
+    def take(self, index):
+        """Reorder and/or subset every field (index: permutation or integer selection)."""
+        for name, a in self.arrays.items():
+            self.arrays[name] = np.ascontiguousarray(a[index])
+
+    def state(self):
+        return {name: self.arrays[name] for name in STATE_FIELDS}
