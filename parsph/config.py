@@ -401,6 +401,12 @@ def derive(case: Case) -> Derived:
         if fill_depth > tk.height:
             raise CaseError(f"fluid.depth = {fill_depth} m is above the tank height "
                             f"tank.height = {tk.height} m")
+        for key in ("length", "height"):
+            ratio = getattr(tk, key) / p.dp
+            if abs(ratio - round(ratio)) > 1e-6 * ratio:
+                raise CaseError(f"tank.{key} = {getattr(tk, key)} m is not a whole number of "
+                                f"particles.dp = {p.dp} m ({ratio:.4f}); the wall lattice "
+                                f"would leave a hole at the corner")
         if case.fluid.fill == "column" and case.fluid.column_width > tk.length:
             raise CaseError(f"fluid.column_width = {case.fluid.column_width} m is wider than "
                             f"tank.length = {tk.length} m")

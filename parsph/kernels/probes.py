@@ -2,12 +2,11 @@
 
     S(x) = sum_j V_j W(x - x_j),    f(x) = sum_j f_j V_j W(x - x_j) / S(x)   (Shepard)
 
-over the selected particle kinds within 2h; NaN where S < s_min.
+over the selected particle kinds within 2h.
 """
 import math
 
 import numba
-import numpy as np
 
 from ..neighbors import row_range
 from . import FLUID, WALL
@@ -16,10 +15,11 @@ from .wendland import wendland_w
 
 @numba.njit(cache=True)
 def shepard_at_points(points, pos, rho, mass, kind, values, include_walls,
-                      x0, z0, inv_cell, cell_start, ncx, ncz, inv_h, w_a, support2, s_min,
+                      x0, z0, inv_cell, cell_start, ncx, ncz, inv_h, w_a, support2,
                       out_value, out_sum):
-    """out_sum[k] = S(points[k]); out_value[k] = Shepard mean of `values` there (NaN where
-    S < s_min). Fluid particles always count; wall particles when include_walls."""
+    """out_sum[k] = S(points[k]) and out_value[k] = sum_j values_j V_j W there (the caller
+    divides, after summing over ranks). Fluid particles always count; wall particles when
+    include_walls."""
     for k in range(points.shape[0]):
         px = points[k, 0]
         pz = points[k, 1]
@@ -43,4 +43,4 @@ def shepard_at_points(points, pos, rho, mass, kind, values, include_walls,
                     s += vw
                     sv += values[j] * vw
         out_sum[k] = s
-        out_value[k] = sv / s if s >= s_min and s > 0.0 else np.nan
+        out_value[k] = sv

@@ -1,0 +1,94 @@
+"""Command line: parsph run | info | diff."""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from . import __version__
+from .config import CaseError, derive, load_case
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog="parsph", description="MPI-parallel weakly-compressible "
+                                 "SPH for long-duration sloshing (δR-SPH and enhancements).")
+    ap.add_argument("--version", action="version", version=f"parsph {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run a case")
+    r.add_argument("case", help="case file (TOML)")
+    r.add_argument("-o", "--out", required=True, help="output directory")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a case-file key (repeatable)")
+    r.add_argument("--t-end", type=float, help="simulated end time [s] (overrides time.t_end)")
+    i = sub.add_parser("info", help="print the resolved case, derived constants, counts")
+    i.add_argument("case")
+    i.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    d = sub.add_parser("diff", help="compare two particle-state files field by field; exit 0 "
+                       "only if all fields are bit-identical")
+    d.add_argument("a")
+    d.add_argument("b")
+    return ap
+
+
+def cmd_info(args):
+    from .case_setup import build_grid, build_motion, tank_geometry
+    from .schemes import scheme_label
+    from .simulation import resolved_case_toml
+    case = load_case(args.case, args.set)
+    d = derive(case)
+    walls, _, fluid = tank_geometry(case)
+    motion = build_motion(case)
+    import numpy as np
+    grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
+    print(resolved_case_toml(case))
+    n = len(fluid) + len(walls)
+    dt_est = d.dt_sound
+    steps = case.time.t_end / dt_est
+    print(f"# scheme: {scheme_label(case)}")
+    print(f"# particles: {len(fluid)} fluid + {len(walls)} wall = {n}")
+    print(f"# cell grid: {grid.ncx} x {grid.ncz} cells of {grid.cell:g} m from "
+          f"({grid.x0:g}, {grid.z0:g})")
+    print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
+          f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
+    print(f"# estimated work: {steps * n:.3g} particle-steps")
+    return 0
+
+
+def cmd_run(args):
+    from .simulation import Run
+    overrides = list(args.set)
+    if args.t_end is not None:
+        overrides.append(f"time.t_end={args.t_end!r}")
+    case = load_case(args.case, overrides)
+    Run(case, args.out).run()
+    return 0
+
+
+def cmd_diff(args):
+    from .io.state import diff_states, format_diff
+    diffs = diff_states(args.a, args.b)
+    print(format_diff(diffs))
+    same = all(x.identical for x in diffs)
+    print("bit-identical" if same else "DIFFERENT")
+    return 0 if same else 1
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    from .integrator import RunStopped
+    from .io.state import StateFileError
+    try:
+        return {"run": cmd_run, "info": cmd_info, "diff": cmd_diff}[args.command](args)
+    except (CaseError, StateFileError) as e:
+        print(f"parsph: error: {e}", file=sys.stderr)
+        return 2
+    except RunStopped as e:
+        print(f"parsph: run stopped: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("parsph: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
