@@ -123,6 +123,7 @@ class Diagnostics:
         own = s.domain.owned(p)
         if self.press is None:
             self.press = self.current_pressure()[0]
+        s.preinteraction(include_walls=True)   # same state: fluid values are unchanged
         return {"pos": p.pos[own], "vel": p.vel[own], "pressure": self.press[own],
                 "rho": p.rho[own], "category": p.cat[own], "divu": p.divu[own],
                 "kernel_density": p.kernel_sum[own] / s.rhoref, "gid": p.gid[own],

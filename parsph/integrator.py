@@ -23,6 +23,7 @@ from .kernels.fluid import dummy_wall_pressure, fluid_interaction
 from .kernels.integration import corrector_update, predictor_update
 from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
 from .kernels.wendland import kernel_constants
+from .particles import BETWEEN_STEPS
 
 LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
                 3: "left the domain", 4: "non-finite state"}
@@ -49,6 +50,7 @@ class Solver:
         self.series = root_series(case.physics.gamma)
         self.gx, self.gz = case.physics.gravity
         self.hpdc = False
+        self.want_ops_dt = False
         self.n0 = 0
         lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
         self.box = (lo[0], lo[1], hi[0], hi[1])
@@ -62,8 +64,8 @@ class Solver:
     # ---- pieces of the step ----------------------------------------------------------
 
     def cells(self):
-        p, g = self.p, self.grid
-        return p.cell_x, p.cell_z, self.domain.cell_start, g.ncx, g.ncz
+        """The neighbour list (CSR) that every pass of the step iterates."""
+        return self.domain.nb_start, self.domain.nb_index
 
     def place_walls(self, t):
         p = self.p
@@ -78,14 +80,15 @@ class Solver:
             p.pos[w] = p.pos_ref[w]
             p.normal[w] = p.normal_ref[w]
 
-    def sort(self):
-        self.domain.sort(self.p)
+    def sort(self, between_steps=False):
+        self.domain.sort(self.p, BETWEEN_STEPS if between_steps else None)
 
-    def preinteraction(self):
-        """L matrix, normals, categories and the start-of-step diagnostics (§8, §11)."""
+    def preinteraction(self, include_walls=False):
+        """L matrix, normals, categories and the start-of-step diagnostics (§8, §11);
+        with include_walls also the kernel sum and divergence of the wall particles."""
         p, d = self.p, self.d
         surface_pass_a(p.pos, p.vel, p.rho, p.mass, p.kind, *self.cells(), self.inv_h,
-                       self.w_a, self.f_coef, self.support2, d.mass, p.corr, p.conc,
+                       self.w_a, self.f_coef, self.support2, d.mass, include_walls, p.corr, p.conc,
                        p.posdiv, p.n_fluid_nb, p.wall_dist, p.kernel_sum, p.divu)
         self.domain.refresh(p, "conc")
         fluid = p.kind[self.domain.owned(p)] == FLUID
@@ -119,7 +122,7 @@ class Solver:
                           *self.cells(), d.h, self.inv_h, self.f_coef, self.support2, d.eta2,
                           d.c0, ph.rho0, d.B, self.series, self.gx, self.gz,
                           self.case.scheme.beta0, d.ddt_coef, d.ddt_gz, ph.alpha, ph.nu,
-                          self.hpdc, d.hpdc_rate, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
+                          self.hpdc, d.hpdc_rate, self.want_ops_dt, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
         return self.cfl_dt()
 
     def cfl_dt(self):
@@ -151,7 +154,6 @@ class Solver:
         p, d = self.p, self.d
         dt = self.dt
         t0 = self.time
-        fl = p.kind == FLUID
         p.pos_n[:] = p.pos
         p.vel_n[:] = p.vel
         p.rho_n[:] = p.rho
@@ -178,10 +180,9 @@ class Solver:
         self.step_count += 1
         self.account_lost(lost_reason)
         self.place_walls(self.time)
-        self.sort()
+        self.sort(between_steps=True)
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
-        del fl
 
     def account_lost(self, lost_reason):
         own = self.domain.owned(self.p)

@@ -71,3 +71,61 @@ def row_range(cell_start, ncx, cx, cz_row):
     hi = cx + 1 if cx < ncx - 1 else ncx - 1
     base = cz_row * ncx
     return cell_start[base + lo], cell_start[base + hi + 1]
+
+
+@numba.njit(parallel=True, cache=True)
+def _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius2, cap, counts, rows):
+    """rows[i, :counts[i]] = neighbours of i within sqrt(radius2), in (cell, gid) order;
+    counts[i] > cap means row i overflowed (the caller retries with a larger cap)."""
+    for i in numba.prange(pos.shape[0]):
+        xi = pos[i, 0]
+        zi = pos[i, 1]
+        c = 0
+        cx = cell_x[i]
+        cz = cell_z[i]
+        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
+            j0, j1 = row_range(cell_start, ncx, cx, row)
+            for j in range(j0, j1):
+                dx = xi - pos[j, 0]
+                dz = zi - pos[j, 1]
+                if dx * dx + dz * dz <= radius2 and j != i:
+                    if c < cap:
+                        rows[i, c] = j
+                    c += 1
+        counts[i] = c
+
+
+@numba.njit(parallel=True, cache=True)
+def _compact_rows(rows, start, index):
+    for i in numba.prange(rows.shape[0]):
+        s = start[i]
+        for k in range(start[i + 1] - s):
+            index[s + k] = rows[i, k]
+
+
+class NeighbourListBuilder:
+    """Verlet list in CSR form: the neighbours of i within `radius` (2h + skin) are
+    index[start[i]:start[i+1]], in (cell, gid) order. Built once per sort and used by every
+    pass of the step; valid while no particle has moved more than skin/2 since the sort.
+    One scan of the 3x3 cells fills fixed-width rows; the width adapts to the largest
+    neighbour count seen, so an overflow (a rescan) is rare."""
+
+    def __init__(self, cap=64):
+        self.cap = cap
+
+    def build(self, pos, cell_x, cell_z, cell_start, ncx, ncz, radius):
+        n = pos.shape[0]
+        counts = np.empty(n, dtype=np.int64)
+        while True:
+            rows = np.empty((n, self.cap), dtype=np.int32)
+            _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius * radius,
+                             self.cap, counts, rows)
+            most = int(counts.max()) if n else 0
+            if most <= self.cap:
+                break
+            self.cap = int(most * 1.25) + 8
+        start = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(counts, out=start[1:])
+        index = np.empty(start[-1], dtype=np.int32)
+        _compact_rows(rows, start, index)
+        return start, index

@@ -21,6 +21,9 @@ STATE_FIELDS = {
     "normal_ref": (np.float64, (2,)),  # tank-frame wall normal into the liquid (walls)
 }
 
+# Between steps only the state and the wall placement carry over to the next step.
+BETWEEN_STEPS = frozenset(STATE_FIELDS) | {"normal", "wall_acc"}
+
 WORK_FIELDS = {
     "press": (np.float64, ()),
     "normal": (np.float64, (2,)),   # walls: rotated normal_ref; fluid: -grad C / |grad C|
@@ -74,10 +77,16 @@ class ParticleSet:
     def n(self):
         return len(self.arrays["gid"])
 
-    def take(self, index):
-        """Reorder and/or subset every field (index: permutation or integer selection)."""
+    def take(self, index, carry=None):
+        """Reorder and/or subset the particles (index: permutation or integer selection).
+        `carry` names the fields whose values must survive (default: all); the others are
+        left with undefined contents of the new length, to be recomputed."""
+        n_new = len(index)
         for name, a in self.arrays.items():
-            self.arrays[name] = np.ascontiguousarray(a[index])
+            if carry is None or name in carry:
+                self.arrays[name] = np.ascontiguousarray(a[index])
+            elif len(a) != n_new:
+                self.arrays[name] = np.empty((n_new,) + a.shape[1:], dtype=a.dtype)
 
     def state(self):
         return {name: self.arrays[name] for name in STATE_FIELDS}

@@ -10,14 +10,13 @@ import math
 import numba
 from numba import prange
 
-from ..neighbors import row_range
 from . import FLUID, WALL
 from .eos import root_minus_one
 from .wendland import wendland_f, wendland_w
 
 
 @numba.njit(parallel=True, cache=True)
-def dummy_wall_pressure(pos, rho, press, kind, wall_acc, cell_x, cell_z, cell_start, ncx, ncz,
+def dummy_wall_pressure(pos, rho, press, kind, wall_acc, nb_start, nb_index,
                         inv_h, w_a, support2, gx, gz, rho0, B, inv_gamma):
     """Pressure and density of every wall particle b, from its fluid neighbours f
     (Adami et al. 2012, schemes.md §9.1):
@@ -38,21 +37,18 @@ def dummy_wall_pressure(pos, rho, press, kind, wall_acc, cell_x, cell_z, cell_st
         gbz = gz - wall_acc[b, 1]
         sw = 0.0
         sp = 0.0
-        cx = cell_x[b]
-        cz = cell_z[b]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for f in range(j0, j1):
-                if kind[f] != FLUID:
-                    continue
-                dx = xb - pos[f, 0]
-                dz = zb - pos[f, 1]
-                r2 = dx * dx + dz * dz
-                if r2 > support2:
-                    continue
-                w = wendland_w(math.sqrt(r2), inv_h, w_a)
-                sp += (press[f] + rho[f] * (gbx * dx + gbz * dz)) * w
-                sw += w
+        for k in range(nb_start[b], nb_start[b + 1]):
+            f = nb_index[k]
+            if kind[f] != FLUID:
+                continue
+            dx = xb - pos[f, 0]
+            dz = zb - pos[f, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2:
+                continue
+            w = wendland_w(math.sqrt(r2), inv_h, w_a)
+            sp += (press[f] + rho[f] * (gbx * dx + gbz * dz)) * w
+            sw += w
         pb = sp / sw if sw > 0.0 else 0.0
         press[b] = pb
         rho[b] = rho0 * (pb / B + 1.0) ** inv_gamma
@@ -60,9 +56,9 @@ def dummy_wall_pressure(pos, rho, press, kind, wall_acc, cell_x, cell_z, cell_st
 
 @numba.njit(parallel=True, cache=True)
 def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
-                      cell_x, cell_z, cell_start, ncx, ncz,
+                      nb_start, nb_index,
                       h, inv_h, f_coef, support2, eta2, c0, rho0, B, series, gx, gz,
-                      beta0, ddt_coef, ddt_gz, alpha, nu, hpdc, hpdc_rate,
+                      beta0, ddt_coef, ddt_gz, alpha, nu, hpdc, hpdc_rate, want_ops_dt,
                       acc, drho, dpsi, viscdt, ops_dt):
     """Rates of change of every fluid particle i over its fluid and wall neighbours j.
 
@@ -86,7 +82,8 @@ def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
     Artificial viscosity (Monaghan 1992) with coefficient alpha, laminar viscosity
     (Morris et al. 1997 form) with kinematic viscosity nu.
     Also returns viscdt_i = max_j max(0, u_ij.r_ij/(r^2+eta^2)) for the time step and the
-    OPS time scale ops_dt_i = min(1, min_j 1/|u_ij.r_ij/(r^2+eta^2)|, h/|u_i|) (§4.4).
+    OPS time scale ops_dt_i = min(1, min_j 1/|u_ij.r_ij/(r^2+eta^2)|, h/|u_i|) (§4.4)
+    when want_ops_dt.
     Gravity is not included in acc.
     """
     n = pos.shape[0]
@@ -102,6 +99,7 @@ def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
         psii = psi[i]
         tic = pi_ <= 0.0 and cat[i] == 3
         inv_pb = 1.0 / (pi_ + B)
+        inv_rhoi = 1.0 / rhoi
         speed = math.sqrt(uxi * uxi + uzi * uzi)
         dti = 1.0
         lim = h / speed if speed > 0.0 else h / 1e-4
@@ -113,81 +111,81 @@ def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
         dd = 0.0
         ap = 0.0
         vdt = 0.0
-        cx = cell_x[i]
-        cz = cell_z[i]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for j in range(j0, j1):
-                kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx = xi - pos[j, 0]
-                dz = zi - pos[j, 1]
-                r2 = dx * dx + dz * dz
-                if r2 > support2 or r2 < 1e-18:
-                    continue
-                r = math.sqrt(r2)
-                fr = wendland_f(r, inv_h, f_coef)
-                gwx = fr * dx
-                gwz = fr * dz
-                uxj = vel[j, 0]
-                uzj = vel[j, 1]
-                dvx = uxi - uxj
-                dvz = uzi - uzj
-                mj = mass[j]
-                pj = press[j]
-                if kj == FLUID:
-                    rhoj = rho[j]
-                    inv_r = 1.0 / r
-                    ul = -(uxi * dx + uzi * dz) * inv_r
-                    ur = -(uxj * dx + uzj * dz) * inv_r
-                else:
-                    nx = normal[j, 0]
-                    nz = normal[j, 1]
-                    ul = -(nx * uxi + nz * uzi)
-                    ur = -ul - 2.0 * (nx * uxj + nz * uzj)
-                    y = rhoi * (-(gx * dx + gz * dz)) * inv_pb
-                    rhoj = rhoi * (1.0 + root_minus_one(y, series))
-                du = ul - ur
-                dpos = du if du > 0.0 else 0.0
-                if dpos > c0:
-                    dpos = c0
-                diss = 0.25 * beta0 * h / r * dpos * (rhoi + rhoj) * du
-                if tic:
-                    pst = 0.5 * (pj - pi_) + diss
-                else:
-                    pst = 0.5 * (pi_ + pj) + diss
-                vj = mj / rhoj
-                c = -2.0 * mj * pst / (rhoi * rhoj)
-                ax += c * gwx
-                az += c * gwz
-                ugw = dvx * gwx + dvz * gwz
-                ar += rhoi * vj * ugw
-                if hpdc:
-                    psij = psi[j] if kj == FLUID else 0.0
-                    cp = -(psij - psii) * vj
-                    ax += cp * gwx
-                    az += cp * gwz
-                    ap += c0 * c0 * vj * ugw
-                rgw = dx * gwx + dz * gwz
-                if kj == FLUID and ddt_coef > 0.0:
-                    rho_h = rho0 * root_minus_one(ddt_gz * dz, series)
-                    dd -= ddt_coef * ((rhoj - rhoi) - rho_h) * rgw / (r2 + eta2) * vj
-                rdv = dx * dvx + dz * dvz
-                s = rdv / (r2 + eta2)
-                if s > vdt:
-                    vdt = s
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            kj = kind[j]
+            if kj != FLUID and kj != WALL:
+                continue
+            dx = xi - pos[j, 0]
+            dz = zi - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            r = math.sqrt(r2)
+            inv_r = 1.0 / r
+            fr = wendland_f(r, inv_h, f_coef)
+            gwx = fr * dx
+            gwz = fr * dz
+            uxj = vel[j, 0]
+            uzj = vel[j, 1]
+            dvx = uxi - uxj
+            dvz = uzi - uzj
+            mj = mass[j]
+            pj = press[j]
+            if kj == FLUID:
+                rhoj = rho[j]
+                ul = -(uxi * dx + uzi * dz) * inv_r
+                ur = -(uxj * dx + uzj * dz) * inv_r
+            else:
+                nx = normal[j, 0]
+                nz = normal[j, 1]
+                ul = -(nx * uxi + nz * uzi)
+                ur = -ul - 2.0 * (nx * uxj + nz * uzj)
+                y = rhoi * (-(gx * dx + gz * dz)) * inv_pb
+                rhoj = rhoi * (1.0 + root_minus_one(y, series))
+            inv_rhoj = 1.0 / rhoj
+            du = ul - ur
+            dpos = du if du > 0.0 else 0.0
+            if dpos > c0:
+                dpos = c0
+            diss = 0.25 * beta0 * h * inv_r * dpos * (rhoi + rhoj) * du
+            if tic:
+                pst = 0.5 * (pj - pi_) + diss
+            else:
+                pst = 0.5 * (pi_ + pj) + diss
+            vj = mj * inv_rhoj
+            c = -2.0 * vj * pst * inv_rhoi
+            ax += c * gwx
+            az += c * gwz
+            ugw = dvx * gwx + dvz * gwz
+            ar += rhoi * vj * ugw
+            if hpdc:
+                psij = psi[j] if kj == FLUID else 0.0
+                cp = -(psij - psii) * vj
+                ax += cp * gwx
+                az += cp * gwz
+                ap += c0 * c0 * vj * ugw
+            rgw = dx * gwx + dz * gwz
+            inv_r2e = 1.0 / (r2 + eta2)
+            if kj == FLUID and ddt_coef > 0.0:
+                rho_h = rho0 * root_minus_one(ddt_gz * dz, series)
+                dd -= ddt_coef * ((rhoj - rhoi) - rho_h) * rgw * inv_r2e * vj
+            rdv = dx * dvx + dz * dvz
+            s = rdv * inv_r2e
+            if s > vdt:
+                vdt = s
+            if want_ops_dt:
                 lim = 1.0 / abs(s) if s != 0.0 else 1e4
                 if lim < dti:
                     dti = lim
-                if alpha > 0.0 and rdv < 0.0:
-                    pi_visc = -alpha * c0 * h * s / (0.5 * (rhoi + rhoj))
-                    ax -= mj * pi_visc * gwx
-                    az -= mj * pi_visc * gwz
-                if nu > 0.0:
-                    cv = mj * 4.0 * nu * rgw / ((rhoi + rhoj) * (r2 + eta2))
-                    ax += cv * dvx
-                    az += cv * dvz
+            if alpha > 0.0 and rdv < 0.0:
+                pi_visc = -alpha * c0 * h * s / (0.5 * (rhoi + rhoj))
+                ax -= mj * pi_visc * gwx
+                az -= mj * pi_visc * gwz
+            if nu > 0.0:
+                cv = 4.0 * nu * mj * rgw / (rhoi + rhoj) * inv_r2e
+                ax += cv * dvx
+                az += cv * dvz
         if hpdc:
             ap -= hpdc_rate * psii
         acc[i, 0] = ax

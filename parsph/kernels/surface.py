@@ -10,7 +10,6 @@ import math
 import numba
 from numba import prange
 
-from ..neighbors import row_range
 from . import FLUID, WALL
 from .wendland import wendland_f, wendland_w
 
@@ -18,8 +17,8 @@ COS45 = math.sqrt(0.5)
 
 
 @numba.njit(parallel=True, cache=True)
-def surface_pass_a(pos, vel, rho, mass, kind, cell_x, cell_z, cell_start, ncx, ncz,
-                   inv_h, w_a, f_coef, support2, mass_fluid,
+def surface_pass_a(pos, vel, rho, mass, kind, nb_start, nb_index,
+                   inv_h, w_a, f_coef, support2, mass_fluid, include_walls,
                    corr, conc, posdiv, n_fluid_nb, wall_dist, kernel_sum, divu):
     """Per particle i, over fluid and wall neighbours j with V_j = m_j/rho_j:
 
@@ -30,13 +29,13 @@ def surface_pass_a(pos, vel, rho, mass, kind, cell_x, cell_z, cell_start, ncx, n
       kernel_sum_i = sum_j m_j W_ij + m_F W(0)          [kg/m^3]  (Rho_Rho0 * rhoref)
       divu_i = <div u>_i = -sum_j V_j u_ij . grad W_ij  [1/s]
     corr, conc, posdiv, n_fluid_nb and wall_dist for fluid particles; kernel_sum and divu
-    for every particle.
+    for fluid particles, and for wall particles too when include_walls (output only).
     """
     n = pos.shape[0]
     w0 = w_a
     for i in prange(n):
         ki = kind[i]
-        if ki != FLUID and ki != WALL:
+        if ki != FLUID and not (include_walls and ki == WALL):
             continue
         xi = pos[i, 0]
         zi = pos[i, 1]
@@ -51,35 +50,32 @@ def surface_pass_a(pos, vel, rho, mass, kind, cell_x, cell_z, cell_start, ncx, n
         wd = 1e30
         ks = 0.0
         dv = 0.0
-        cx = cell_x[i]
-        cz = cell_z[i]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for j in range(j0, j1):
-                kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx = xi - pos[j, 0]
-                dz = zi - pos[j, 1]
-                r2 = dx * dx + dz * dz
-                if r2 > support2 or r2 < 1e-18:
-                    continue
-                r = math.sqrt(r2)
-                w = wendland_w(r, inv_h, w_a)
-                fr = wendland_f(r, inv_h, f_coef)
-                vj = mass[j] / rho[j]
-                ks += mass[j] * w
-                dv -= vj * fr * ((uxi - vel[j, 0]) * dx + (uzi - vel[j, 1]) * dz)
-                if ki == FLUID:
-                    m11 -= vj * fr * dx * dx
-                    m12 -= vj * fr * dx * dz
-                    m22 -= vj * fr * dz * dz
-                    c += vj * w
-                    pd -= vj * fr * r2
-                    if kj == FLUID:
-                        nf += 1
-                    elif r < wd:
-                        wd = r
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            kj = kind[j]
+            if kj != FLUID and kj != WALL:
+                continue
+            dx = xi - pos[j, 0]
+            dz = zi - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            r = math.sqrt(r2)
+            w = wendland_w(r, inv_h, w_a)
+            fr = wendland_f(r, inv_h, f_coef)
+            vj = mass[j] / rho[j]
+            ks += mass[j] * w
+            dv -= vj * fr * ((uxi - vel[j, 0]) * dx + (uzi - vel[j, 1]) * dz)
+            if ki == FLUID:
+                m11 -= vj * fr * dx * dx
+                m12 -= vj * fr * dx * dz
+                m22 -= vj * fr * dz * dz
+                c += vj * w
+                pd -= vj * fr * r2
+                if kj == FLUID:
+                    nf += 1
+                elif r < wd:
+                    wd = r
         kernel_sum[i] = ks + mass_fluid * w0
         divu[i] = dv
         if ki == FLUID:
@@ -105,7 +101,7 @@ def surface_pass_a(pos, vel, rho, mass, kind, cell_x, cell_z, cell_start, ncx, n
 
 @numba.njit(parallel=True, cache=True)
 def surface_pass_b(pos, rho, mass, kind, conc, corr, posdiv, n_fluid_nb, n0,
-                   cell_x, cell_z, cell_start, ncx, ncz, h, inv_h, f_coef, support2,
+                   nb_start, nb_index, h, inv_h, f_coef, support2,
                    normal, cat):
     """Fluid normals n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i grad W
     (0 where |grad C| = 0), then free-surface detection steps 1-2 (§8.2):
@@ -128,23 +124,20 @@ def surface_pass_b(pos, rho, mass, kind, conc, corr, posdiv, n_fluid_nb, n0,
         ci = conc[i]
         gx = 0.0
         gz = 0.0
-        cx = cell_x[i]
-        cz = cell_z[i]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for j in range(j0, j1):
-                kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx = xi - pos[j, 0]
-                dz = zi - pos[j, 1]
-                r2 = dx * dx + dz * dz
-                if r2 > support2 or r2 < 1e-18:
-                    continue
-                fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-                s = (conc[j] - ci) * mass[j] / rho[j] * fr
-                gx += s * dx
-                gz += s * dz
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            kj = kind[j]
+            if kj != FLUID and kj != WALL:
+                continue
+            dx = xi - pos[j, 0]
+            dz = zi - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
+            s = (conc[j] - ci) * mass[j] / rho[j] * fr
+            gx += s * dx
+            gz += s * dz
         ngx = corr[i, 0] * gx + corr[i, 1] * gz
         ngz = corr[i, 2] * gx + corr[i, 3] * gz
         norm = math.sqrt(ngx * ngx + ngz * ngz)
@@ -166,32 +159,29 @@ def surface_pass_b(pos, rho, mass, kind, conc, corr, posdiv, n_fluid_nb, n0,
         inner = False
         tx = xi + h * nx
         tz = zi + h * nz
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for j in range(j0, j1):
-                if kind[j] != FLUID:
-                    continue
-                dx = pos[j, 0] - xi
-                dz = pos[j, 1] - zi
-                r2 = dx * dx + dz * dz
-                if r2 > support2 or r2 < 1e-18:
-                    continue
-                r = math.sqrt(r2)
-                if (dx * nx + dz * nz) / r > COS45:
-                    inner = True
-                    break
-                ex = pos[j, 0] - tx
-                ez = pos[j, 1] - tz
-                if r >= sqrt2h and ex * ex + ez * ez < h2:
-                    inner = True
-                    break
-            if inner:
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            if kind[j] != FLUID:
+                continue
+            dx = pos[j, 0] - xi
+            dz = pos[j, 1] - zi
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            r = math.sqrt(r2)
+            if (dx * nx + dz * nz) / r > COS45:
+                inner = True
+                break
+            ex = pos[j, 0] - tx
+            ez = pos[j, 1] - tz
+            if r >= sqrt2h and ex * ex + ez * ez < h2:
+                inner = True
                 break
         cat[i] = 3 if inner else 1
 
 
 @numba.njit(parallel=True, cache=True)
-def surface_pass_c(pos, kind, cat, wall_dist, cell_x, cell_z, cell_start, ncx, ncz,
+def surface_pass_c(pos, kind, cat, wall_dist, nb_start, nb_index,
                    support, dp, cat_out):
     """Steps 3-4 of §8.2: an inner particle closer than 2h - dp/2 to a free-surface particle
     becomes 2 (vicinity); a particle of category 1 or 2 closer than 1.8 dp to a wall
@@ -207,20 +197,15 @@ def surface_pass_c(pos, kind, cat, wall_dist, cell_x, cell_z, cell_start, ncx, n
         if c == 3:
             xi = pos[i, 0]
             zi = pos[i, 1]
-            cx = cell_x[i]
-            cz = cell_z[i]
             near = False
-            for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-                j0, j1 = row_range(cell_start, ncx, cx, row)
-                for j in range(j0, j1):
-                    if kind[j] != FLUID or cat[j] != 1:
-                        continue
-                    dx = xi - pos[j, 0]
-                    dz = zi - pos[j, 1]
-                    if dx * dx + dz * dz < lim2:
-                        near = True
-                        break
-                if near:
+            for k in range(nb_start[i], nb_start[i + 1]):
+                j = nb_index[k]
+                if kind[j] != FLUID or cat[j] != 1:
+                    continue
+                dx = xi - pos[j, 0]
+                dz = zi - pos[j, 1]
+                if dx * dx + dz * dz < lim2:
+                    near = True
                     break
             if near:
                 c = 2

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import LOST
-from ..neighbors import CellGrid
+from ..neighbors import CellGrid, NeighbourListBuilder
 
 
 class SerialDomain:
@@ -14,18 +14,24 @@ class SerialDomain:
     def __init__(self, grid: CellGrid):
         self.grid = grid
         self.cell_start = None
+        self.neighbours = NeighbourListBuilder()
 
-    def sort(self, particles):
-        """Drop LOST particles, order the rest by (cell, gid), rebuild the cell ranges."""
+    def sort(self, particles, carry=None):
+        """Drop LOST particles, order the rest by (cell, gid), rebuild the cell ranges and the
+        neighbour list (radius = cell size = 2h + skin). `carry`: the fields that must
+        keep their values (default all; between steps, particles.BETWEEN_STEPS)."""
         keep = particles.kind != LOST
         if not keep.all():
-            particles.take(np.flatnonzero(keep))
+            particles.take(np.flatnonzero(keep), carry)
         order, sorted_cell = self.grid.sort_order(particles.pos, particles.gid)
-        particles.take(order)
+        particles.take(order, carry)
         particles.arrays["cell_x"] = sorted_cell % self.grid.ncx
         particles.arrays["cell_z"] = sorted_cell // self.grid.ncx
         particles.pos_sorted[:] = particles.pos
         self.cell_start = self.grid.cell_start(sorted_cell)
+        self.nb_start, self.nb_index = self.neighbours.build(
+            particles.pos, particles.cell_x, particles.cell_z, self.cell_start,
+            self.grid.ncx, self.grid.ncz, self.grid.cell)
 
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
