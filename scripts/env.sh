@@ -5,4 +5,3 @@ if [ "$(id -u)" = 0 ]; then            # Open MPI refuses root without both of t
   export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 fi
 export OMPI_MCA_rmaps_base_oversubscribe=1   # allow more ranks than cores
-export NUMBA_CACHE_DIR=${NUMBA_CACHE_DIR:-$(dirname "$VENV")/.numba_cache}
