@@ -286,6 +286,14 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
         if k not in {f.name for f in dataclasses.fields(Case)} or k == "source_dir":
             raise CaseError(f"{k}: unknown section")
     case = Case(**sections, source_dir=str(source_dir))
+    table = case.motion.roll_table
+    if table.file and not Path(table.file).is_absolute():   # resolved once, at load
+        case = dataclasses.replace(case, motion=dataclasses.replace(
+            case.motion, roll_table=dataclasses.replace(
+                table, file=str((Path(source_dir) / table.file).resolve()))))
+    if math.isnan(case.tank.x_left):   # default: centred on x = 0, written out explicitly
+        case = dataclasses.replace(case, tank=dataclasses.replace(
+            case.tank, x_left=-0.5 * case.tank.length))
     names = [p.name for p in case.probes] + [g.name for g in case.gauges]
     if len(set(names)) != len(names):
         raise CaseError("probes/gauges: names must be unique")
@@ -452,8 +460,7 @@ def motion_is_moving(case: Case) -> bool:
 
 
 def tank_x_left(case: Case) -> float:
-    tk = case.tank
-    return -0.5 * tk.length if math.isnan(tk.x_left) else tk.x_left
+    return case.tank.x_left
 
 
 def resolve_path(case: Case, name: str) -> Path:
