@@ -89,6 +89,21 @@ class SchemeSection:
                                   "pressure, p_w = sum (p_f + rho_f (g - a_w).r_wf) W / sum W "
                                   "(Adami et al. 2012). 'auto' = on for moving tanks; 'off' "
                                   "reproduces DualSPHysics+.", choices=("auto", "on", "off"))
+    divergence: str = _key("none", "-", "Velocity-divergence error mitigation: 'vem' (Khayyer et "
+                           "al. 2023, schemes.md §5) or 'vem+' (the paper's VEM+: p_VEM plus the "
+                           "secondary pressure p_VEM-II of an explicit PPE, §12).",
+                           choices=("none", "vem", "vem+"))
+    vem_threshold: float = _key(0.05, "-", "Cap of |a_VEM| as a fraction of |a| (gravity "
+                                "excluded); 0 = no cap.", minimum=0.0)
+    vem_plus_pressure: str = _key("sum", "-", "VEM+: 'sum' accelerates with p_VEM + p_VEM-II "
+                                  "(the paper's eq. 2-4), 'secondary' with p_VEM-II alone.",
+                                  choices=("sum", "secondary"))
+    hpdc: bool = _key(False, "-", "Hyperbolic/parabolic divergence cleaning (Fourtakas et al. "
+                      "2023, schemes.md §6): the psi field, -grad psi in the momentum equation.")
+    vcs: bool = _key(False, "-", "Volume-conservation shifting (Khayyer et al. 2022, schemes.md "
+                     "§7): one Jacobi step per time step of the kernel-sum-density PPE.")
+    shifting: str = _key("none", "-", "Particle shifting: 'ops' = optimized particle shifting "
+                         "(schemes.md §8.4).", choices=("none", "ops"))
     skin: float = _key(0.1, "h", "Extra width of the neighbour cells beyond 2h, so one sort per "
                        "step stays valid through the predictor (re-sorted if exceeded).",
                        positive=True)

@@ -22,7 +22,11 @@ from .kernels.eos import root_series, tait_pressure
 from .kernels.fluid import dummy_wall_pressure, fluid_interaction
 from .kernels.integration import corrector_update, predictor_update
 from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
-from .kernels.wendland import kernel_constants
+from .kernels.ppe import ppe_jacobi, ppe_vicinity
+from .kernels.shifting import ops_shift
+from .kernels.vcs import vcs_shift
+from .kernels.vem import vem_acceleration, vem_pressure
+from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 
 LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
@@ -49,8 +53,14 @@ class Solver:
         self.support2 = derived.support ** 2
         self.series = root_series(case.physics.gamma)
         self.gx, self.gz = case.physics.gravity
-        self.hpdc = False
-        self.want_ops_dt = False
+        sch = case.scheme
+        self.hpdc = sch.hpdc
+        self.divergence = sch.divergence
+        self.vcs = sch.vcs
+        self.ops = sch.shifting == "ops"
+        self.want_ops_dt = self.ops
+        self.shift_cap = derived.h / 20.0
+        self.w_dp = wendland_w(case.particles.dp, self.inv_h, self.w_a)
         self.n0 = 0
         lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
         self.box = (lo[0], lo[1], hi[0], hi[1])
@@ -101,6 +111,49 @@ class Solver:
         surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), d.support,
                        self.case.particles.dp, p.cat_tmp)
         p.cat[:] = p.cat_tmp
+
+    def scheme_preinteraction(self, dt):
+        """VEM / VEM+ pressures and acceleration, VCS pressure and shift, from the state at
+        t^n with the dt of the step being taken (schemes.md §10.2 P1)."""
+        p, d, ph = self.p, self.d, self.case.physics
+        nb = self.cells()
+        geo = (self.inv_h, self.f_coef, self.support2)
+        if self.divergence != "none":
+            vem_pressure(p.pos, p.vel, p.rho, p.mass, p.kind, *nb, *geo, d.c0, dt,
+                         p.divu_fluid, p.p_vem)
+            if self.divergence == "vem+":
+                np.multiply(p.divu_fluid, -1.0 / dt, out=p.ppe_source)
+                self.ppe_step("p_vem2", 1.0 / (ph.rho0 * d.c0 ** 2 * dt ** 2))
+                if self.case.scheme.vem_plus_pressure == "sum":
+                    np.add(p.p_vem, p.p_vem2, out=p.p_corr)
+                else:
+                    p.p_corr[:] = p.p_vem2
+            else:
+                p.p_corr[:] = p.p_vem
+            self.domain.refresh(p, "p_corr")
+            vem_acceleration(p.pos, p.rho, p.mass, p.kind, p.cat, *nb, *geo, p.p_corr,
+                             p.acc_vem)
+        if self.vcs:
+            rr = self.rhoref
+            np.subtract(p.kernel_sum, rr, out=p.ppe_source)
+            p.ppe_source *= 1.0 / (rr * dt * dt)
+            self.ppe_step("p_vcs", 1.0 / (rr * d.c0 ** 2 * dt ** 2))
+            vcs_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, *geo, p.p_vcs, dt,
+                      self.shift_cap, p.shift)
+        else:
+            p.shift[:] = 0.0
+
+    def ppe_step(self, name, diag):
+        """One Jacobi sweep of the PPE with source p.ppe_source, in place on the persistent
+        iterate p.<name> (old values in, new values out)."""
+        p = self.p
+        pressure = p.arrays[name]
+        nb = self.cells()
+        ppe_jacobi(p.pos, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
+                   self.f_coef, self.support2, pressure, p.ppe_source, diag, p.ppe_new)
+        self.domain.refresh(p, "ppe_new")
+        ppe_vicinity(p.pos, p.kind, p.cat, *nb, self.d.support, p.ppe_new, pressure)
+        self.domain.refresh(p, name)
 
     def initial_rhoref(self):
         """rhoref = max over fluid of the kernel-sum density at t = 0 (§2.3)."""
@@ -154,6 +207,7 @@ class Solver:
         p, d = self.p, self.d
         dt = self.dt
         t0 = self.time
+        self.scheme_preinteraction(dt)
         p.pos_n[:] = p.pos
         p.vel_n[:] = p.vel
         p.rho_n[:] = p.rho
@@ -167,11 +221,17 @@ class Solver:
         if self.domain.allmax(local) > 0.5 * (d.cell_size - d.support):
             self.sort()
         dt_c = self.stage_interaction()
-        shift = np.zeros_like(p.pos)
+        if self.ops:
+            ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, p.ops_dt, *self.cells(),
+                      d.h, self.inv_h, self.w_a, self.f_coef, self.support2, self.w_dp, dt,
+                      self.shift_cap, p.shift_ops)
+            p.shift += p.shift_ops
         lost_reason = np.zeros(p.n, dtype=np.int8)
         lo_x, lo_z, hi_x, hi_z = self.box
+        vem_cap = self.case.scheme.vem_threshold if self.divergence != "none" else -1.0
         corrector_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
-                         p.psi_n, p.acc, p.drho, p.dpsi, shift, self.gx, self.gz, dt,
+                         p.psi_n, p.acc, p.acc_vem, vem_cap, p.drho, p.dpsi, p.shift,
+                         self.gx, self.gz, dt,
                          d.rho_min, d.rho_max, d.move_limit, lo_x, lo_z, hi_x, hi_z,
                          lost_reason)
         w = p.kind == WALL

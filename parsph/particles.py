@@ -16,9 +16,11 @@ STATE_FIELDS = {
     "vel": (np.float64, (2,)),      # [m/s]
     "rho": (np.float64, ()),        # [kg/m^3]
     "mass": (np.float64, ()),       # [kg/m]
-    "psi": (np.float64, ()),        # HPDC scalar [m^2/s^2... Pa/(kg/m^3)]
+    "psi": (np.float64, ()),        # HPDC divergence-cleaning scalar [m^2/s^2]
     "pos_ref": (np.float64, (2,)),  # tank-frame reference position (walls: x_w(0))
     "normal_ref": (np.float64, (2,)),  # tank-frame wall normal into the liquid (walls)
+    "p_vcs": (np.float64, ()),      # VCS pressure, persistent Jacobi iterate [Pa]
+    "p_vem2": (np.float64, ()),     # VEM+ secondary pressure p_VEM-II, persistent [Pa]
 }
 
 # Between steps only the state and the wall placement carry over to the next step.
@@ -49,11 +51,22 @@ WORK_FIELDS = {
     "vel_n": (np.float64, (2,)),
     "rho_n": (np.float64, ()),
     "psi_n": (np.float64, ()),
+    "divu_fluid": (np.float64, ()),    # <div u> over fluid neighbours (VEM)
+    "p_vem": (np.float64, ()),         # p_VEM-I [Pa]
+    "p_corr": (np.float64, ()),        # pressure whose acceleration is a_VEM [Pa]
+    "acc_vem": (np.float64, (2,)),
+    "ppe_source": (np.float64, ()),
+    "ppe_new": (np.float64, ()),
+    "shift": (np.float64, (2,)),       # dr_VCS + dr_OPS of the corrector [m]
+    "shift_ops": (np.float64, (2,)),
 }
 
 
 class ParticleSet:
     def __init__(self, **state):
+        n = len(state["gid"])
+        for name in ("p_vcs", "p_vem2"):
+            state.setdefault(name, np.zeros(n))
         missing = set(STATE_FIELDS) - set(state)
         if missing:
             raise ValueError(f"missing particle fields: {sorted(missing)}")

@@ -7,7 +7,10 @@ schemes.md §10.2), fluid particles only.
                 psi^{n+1} = psi^n + dt dpsi^{n+1/2}
                 u^{n+1} = u^n + dt (a^{n+1/2} + g)
                 x^{n+1} = x^n + dt/2 (u^n + u^{n+1}) + shift
+    with a^{n+1/2} including the capped VEM acceleration in the corrector only.
 """
+import math
+
 import numba
 from numba import prange
 
@@ -35,10 +38,12 @@ def predictor_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, 
 
 
 @numba.njit(parallel=True, cache=True)
-def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, drho, dpsi,
-                     shift, gx, gz, dt, rho_min, rho_max, move_limit, lo_x, lo_z, hi_x, hi_z,
+def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, acc_vem,
+                     vem_cap, drho, dpsi, shift, gx, gz, dt, rho_min, rho_max, move_limit, lo_x, lo_z, hi_x, hi_z,
                      lost_reason):
-    """Full-step update; flags particles that must be removed (kind -> LOST, with the
+    """Full-step update. acc_vem, the VEM/VEM+ acceleration, is added to acc with its
+    magnitude capped at vem_cap * |acc| (schemes.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
+    VEM off). shift is added to the position (VCS + OPS). Flags particles that must be removed (kind -> LOST, with the
     reason in lost_reason: density out of [rho_min, rho_max], a displacement component
     above move_limit in one step, outside the domain box, or a non-finite value)."""
     for i in prange(pos.shape[0]):
@@ -49,8 +54,21 @@ def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, 
         r = rho_n[i] * (2.0 - eps) / (2.0 + eps)
         rho[i] = r
         psi[i] = psi_n[i] + dt * dpsi[i]
-        ux = vel_n[i, 0] + dt * (acc[i, 0] + gx)
-        uz = vel_n[i, 1] + dt * (acc[i, 1] + gz)
+        ax = acc[i, 0]
+        az = acc[i, 1]
+        if vem_cap >= 0.0:
+            vx = acc_vem[i, 0]
+            vz = acc_vem[i, 1]
+            mag = math.sqrt(vx * vx + vz * vz)
+            amax = vem_cap * math.sqrt(ax * ax + az * az)
+            if vem_cap > 0.0 and mag > amax:
+                ax += amax * vx / mag
+                az += amax * vz / mag
+            else:
+                ax += vx
+                az += vz
+        ux = vel_n[i, 0] + dt * (ax + gx)
+        uz = vel_n[i, 1] + dt * (az + gz)
         x = pos_n[i, 0] + 0.5 * dt * (vel_n[i, 0] + ux) + shift[i, 0]
         z = pos_n[i, 1] + 0.5 * dt * (vel_n[i, 1] + uz) + shift[i, 1]
         vel[i, 0] = ux
