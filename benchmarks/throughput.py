@@ -1,4 +1,5 @@
-"""Throughput of one rank: full symplectic steps and the main fluid interaction.
+"""Throughput of one rank, for δR-SPH and for all schemes on: full symplectic steps and
+the main fluid interaction.
 
     NUMBA_NUM_THREADS=1 python benchmarks/throughput.py [CASE.toml] [--steps N] [--set k=v]
 
@@ -14,10 +15,12 @@ import time
 from pathlib import Path
 
 import numba
-import numpy as np
 
 from parsph.config import load_case
 from parsph.kernels import FLUID, WALL
+from parsph.kernels.eos import tait_pressure
+from parsph.kernels.fluid import dummy_wall_pressure
+from parsph.schemes import scheme_label
 from parsph.simulation import build_solver
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,39 +55,35 @@ def _count(pos, kind, cell_x, cell_z, cell_start, ncx, ncz, support2):
     return total
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("case", nargs="?", default=str(ROOT / "runs" / "spheric10.toml"))
-    ap.add_argument("--steps", type=int, default=400)
-    ap.add_argument("--set", action="append", default=[])
-    args = ap.parse_args()
-    threads = numba.get_num_threads()
-    case = load_case(args.case, args.set)
+ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
+          'scheme.shifting="ops"']
 
+
+def measure(case_path, overrides, steps):
+    """(case, full-step seconds per step, particles, fluid particles, pair evaluations/s,
+    pairs, set-up + compile seconds)."""
+    case = load_case(case_path, overrides)
     t0 = time.perf_counter()
     s = build_solver(case)
     s.step()
     compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        s.step()
+    step_s = (time.perf_counter() - t0) / steps
     n = s.p.n
     n_fluid = int((s.p.kind == FLUID).sum())
 
-    t0 = time.perf_counter()
-    for _ in range(args.steps):
-        s.step()
-    step_s = time.perf_counter() - t0
-
     pairs = pairs_in_support(s)
-    reps = max(10, args.steps // 4)
+    reps = max(10, steps // 4)
     s.stage_interaction()
     t0 = time.perf_counter()
     for _ in range(reps):
         s.stage_interaction()
     inter_s = time.perf_counter() - t0
-    # stage_interaction = Tait pressure + dummy walls + fluid interaction + dt reduction;
+    # stage_interaction = Tait pressure + dummy walls + fluid interaction + dt reduction:
     # time the parts that are not the pair loop and subtract them
     p, d, ph = s.p, s.d, case.physics
-    from parsph.kernels.eos import tait_pressure
-    from parsph.kernels.fluid import dummy_wall_pressure
     t0 = time.perf_counter()
     for _ in range(reps):
         tait_pressure(p.rho, ph.rho0, d.B, ph.gamma, p.press)
@@ -92,17 +91,33 @@ def main():
                             s.w_a, s.support2, s.gx, s.gz, ph.rho0, d.B, 1.0 / ph.gamma)
         s.cfl_dt()
     other_s = time.perf_counter() - t0
-    pair_s = max(inter_s - other_s, 1e-12)
+    pair_rate = pairs * reps / max(inter_s - other_s, 1e-12)
+    return case, step_s, n, n_fluid, pair_rate, pairs, compile_s
 
-    print(f"case: {case.case.name}  particles: {n} ({n_fluid} fluid)  "
-          f"numba threads: {threads}  steps: {args.steps}")
-    print(f"compile/cache load + set-up + first step: {compile_s:.2f} s (excluded)")
-    print(f"full step: {step_s / args.steps * 1e3:.2f} ms")
-    print(f"particle-steps/s per core: {n * args.steps / step_s / threads:.4g}")
-    print(f"fluid-particle-steps/s per core: {n_fluid * args.steps / step_s / threads:.4g}")
-    print(f"fluid interaction: {pair_s / reps * 1e3:.2f} ms, {pairs} pairs "
-          f"({pairs / n_fluid:.1f} per fluid particle)")
-    print(f"pair evaluations/s per core: {pairs * reps / pair_s / threads:.4g}")
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("case", nargs="?", default=str(ROOT / "runs" / "spheric10.toml"))
+    ap.add_argument("--steps", type=int, default=400)
+    ap.add_argument("--set", action="append", default=[])
+    args = ap.parse_args()
+    threads = numba.get_num_threads()
+    print(f"numba threads: {threads}  steps per variant: {args.steps}")
+    base_step = None
+    for extra in ([], ALL_ON):
+        case, step_s, n, n_fluid, pair_rate, pairs, compile_s = measure(
+            args.case, args.set + extra, args.steps)
+        print(f"\n[{scheme_label(case)}] {case.case.name}: {n} particles ({n_fluid} fluid), "
+              f"{pairs / n_fluid:.1f} neighbours per fluid particle")
+        print(f"compile/cache load + set-up + first step: {compile_s:.2f} s (excluded)")
+        print(f"full step: {step_s * 1e3:.2f} ms")
+        print(f"particle-steps/s per core: {n / step_s / threads:.4g}")
+        print(f"fluid-particle-steps/s per core: {n_fluid / step_s / threads:.4g}")
+        print(f"pair evaluations/s per core: {pair_rate / threads:.4g}")
+        if base_step is None:
+            base_step = step_s
+        else:
+            print(f"cost relative to δR-SPH: {step_s / base_step:.2f} x")
     if os.environ.get("NUMBA_NUM_THREADS") != "1":
         print("note: set NUMBA_NUM_THREADS=1 for the per-core reference figures")
 

@@ -22,10 +22,9 @@ from .kernels.eos import root_series, tait_pressure
 from .kernels.fluid import dummy_wall_pressure, fluid_interaction
 from .kernels.integration import corrector_update, predictor_update
 from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
-from .kernels.ppe import ppe_jacobi, ppe_vicinity
+from .kernels.ppe import ppe_vicinity, pressure_sweep
 from .kernels.shifting import ops_shift
-from .kernels.vcs import vcs_shift
-from .kernels.vem import vem_acceleration, vem_pressure
+from .kernels.vcs import corrective_terms
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 
@@ -115,45 +114,28 @@ class Solver:
     def scheme_preinteraction(self, dt):
         """VEM / VEM+ pressures and acceleration, VCS pressure and shift, from the state at
         t^n with the dt of the step being taken (schemes.md §10.2 P1)."""
+        if self.divergence == "none" and not self.vcs:
+            return
         p, d, ph = self.p, self.d, self.case.physics
         nb = self.cells()
-        geo = (self.inv_h, self.f_coef, self.support2)
-        if self.divergence != "none":
-            vem_pressure(p.pos, p.vel, p.rho, p.mass, p.kind, *nb, *geo, d.c0, dt,
-                         p.divu_fluid, p.p_vem)
-            if self.divergence == "vem+":
-                np.multiply(p.divu_fluid, -1.0 / dt, out=p.ppe_source)
-                self.ppe_step("p_vem2", 1.0 / (ph.rho0 * d.c0 ** 2 * dt ** 2))
-                if self.case.scheme.vem_plus_pressure == "sum":
-                    np.add(p.p_vem, p.p_vem2, out=p.p_corr)
-                else:
-                    p.p_corr[:] = p.p_vem2
-            else:
-                p.p_corr[:] = p.p_vem
-            self.domain.refresh(p, "p_corr")
-            vem_acceleration(p.pos, p.rho, p.mass, p.kind, p.cat, *nb, *geo, p.p_corr,
-                             p.acc_vem)
-        if self.vcs:
-            rr = self.rhoref
-            np.subtract(p.kernel_sum, rr, out=p.ppe_source)
-            p.ppe_source *= 1.0 / (rr * dt * dt)
-            self.ppe_step("p_vcs", 1.0 / (rr * d.c0 ** 2 * dt ** 2))
-            vcs_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, *geo, p.p_vcs, dt,
-                      self.shift_cap, p.shift)
+        vem2 = self.divergence == "vem+"
+        pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
+                       self.f_coef, self.support2, d.c0, dt, ph.rho0, self.rhoref,
+                       p.kernel_sum, self.vcs, vem2, p.p_vcs, p.p_vem2, p.divu_fluid,
+                       p.p_vem, p.ppe_new, p.ppe_new2)
+        self.domain.refresh(p, "ppe_new", "ppe_new2")
+        ppe_vicinity(p.pos, p.kind, p.cat, *nb, d.support, p.ppe_new, p.ppe_new2, p.p_vcs,
+                     p.p_vem2)
+        if vem2 and self.case.scheme.vem_plus_pressure == "sum":
+            np.add(p.p_vem, p.p_vem2, out=p.p_corr)
+        elif vem2:
+            p.p_corr[:] = p.p_vem2
         else:
-            p.shift[:] = 0.0
-
-    def ppe_step(self, name, diag):
-        """One Jacobi sweep of the PPE with source p.ppe_source, in place on the persistent
-        iterate p.<name> (old values in, new values out)."""
-        p = self.p
-        pressure = p.arrays[name]
-        nb = self.cells()
-        ppe_jacobi(p.pos, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
-                   self.f_coef, self.support2, pressure, p.ppe_source, diag, p.ppe_new)
-        self.domain.refresh(p, "ppe_new")
-        ppe_vicinity(p.pos, p.kind, p.cat, *nb, self.d.support, p.ppe_new, pressure)
-        self.domain.refresh(p, name)
+            p.p_corr[:] = p.p_vem
+        self.domain.refresh(p, "p_corr", "p_vcs", "p_vem2")
+        corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, self.inv_h,
+                         self.f_coef, self.support2, self.divergence != "none", p.p_corr,
+                         self.vcs, p.p_vcs, dt, self.shift_cap, p.acc_vem, p.shift)
 
     def initial_rhoref(self):
         """rhoref = max over fluid of the kernel-sum density at t = 0 (§2.3)."""
@@ -221,6 +203,8 @@ class Solver:
         if self.domain.allmax(local) > 0.5 * (d.cell_size - d.support):
             self.sort()
         dt_c = self.stage_interaction()
+        if not self.vcs:
+            p.shift[:] = 0.0
         if self.ops:
             ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, p.ops_dt, *self.cells(),
                       d.h, self.inv_h, self.w_a, self.f_coef, self.support2, self.w_dp, dt,

@@ -54,9 +54,9 @@ WORK_FIELDS = {
     "divu_fluid": (np.float64, ()),    # <div u> over fluid neighbours (VEM)
     "p_vem": (np.float64, ()),         # p_VEM-I [Pa]
     "p_corr": (np.float64, ()),        # pressure whose acceleration is a_VEM [Pa]
-    "acc_vem": (np.float64, (2,)),
-    "ppe_source": (np.float64, ()),
-    "ppe_new": (np.float64, ()),
+    "acc_vem": (np.float64, (2,)),     # a_VEM of the corrective pressure p_corr
+    "ppe_new": (np.float64, ()),       # new p_VCS before the vicinity condition
+    "ppe_new2": (np.float64, ()),      # new p_VEM-II before the vicinity condition
     "shift": (np.float64, (2,)),       # dr_VCS + dr_OPS of the corrector [m]
     "shift_ops": (np.float64, (2,)),
 }

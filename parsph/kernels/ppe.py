@@ -1,17 +1,20 @@
-"""One explicit Jacobi sweep per time step of a weakly-compressible pressure Poisson
-equation, shared by VCS (schemes.md §7.2) and VEM+ (§12, option B):
+"""The pressures of VEM, VEM+ and VCS, computed together once per step from the state at
+t^n with the dt of the step being taken (schemes.md §5.1, §7.1-7.3, §12).
 
+VEM (the paper's eq. 3), fluid neighbours only:
+    <div u>^F_i = -sum_{j in F} (m_j/rho_j) u_ij . grad_i W_ij,   p_VEM,i = -rho_i c0^2 dt <div u>^F_i
+
+VCS and VEM+ each take one explicit Jacobi sweep per time step of a weakly-compressible
+pressure Poisson equation with the same operator (Morris/Cummins Laplacian):
     sum_j a_ij (p_j - p_i) - d p_i = -s_i,
-    a_ij = 8 m_j / (rho_i + rho_j)^2 (-r_ij . grad_i W_ij) / r_ij^2     (Morris/Cummins form)
-
-    p_i^{k+1} = (sum_j a_ij p_j^k + s_i) / (sum_j a_ij + d)               (fluid, F and B)
-
-VCS:  s_i = -(rhoref - rho~_i)/(rhoref dt^2),  d = 1/(rhoref c0^2 dt^2)  (rho~: kernel sum)
-VEM+: s_i = -<div u>_i / dt,                   d = 1/(rho0 c0^2 dt^2)
+    a_ij = 8 m_j / (rho_i + rho_j)^2 (-r_ij . grad_i W_ij) / r_ij^2            (F and B)
+    p_i^{k+1} = (sum_j a_ij p_j^k + s_i) / (sum_j a_ij + d)
+  VCS:  s_i = (rho~_i - rhoref)/(rhoref dt^2), d = 1/(rhoref c0^2 dt^2), rho~ the kernel sum
+  VEM+: s_i = -<div u>^F_i / dt,               d = 1/(rho0 c0^2 dt^2)   (eq. 4, §12 option B)
 k is the time-step index: p^k is the persistent array of the previous step.
 
 Boundary conditions on the new values (§7.3): 0 for splash, free-surface and wall-vicinity
-particles (categories 0, 1, 4); free-surface vicinity (2): the value of the nearest inner
+particles (categories 0, 1, 4); free-surface vicinity (2): the new value of the nearest inner
 neighbour k* times (2h - d*)/(2h), 0 if there is none (the reference code leaves that case
 undefined); wall particles: the Shepard average of the fluid's old values p^k (0 if none).
 Units (2-D, per metre of span): p in Pa, a_ij and d in m/kg, s_i in 1/s^2.
@@ -26,17 +29,25 @@ from .wendland import wendland_f, wendland_w
 
 
 @numba.njit(parallel=True, cache=True)
-def ppe_jacobi(pos, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef, support2,
-               p_old, source, diag, p_new):
-    """The sweep and the Dirichlet/Shepard conditions (categories 0, 1, 4; walls). The
-    vicinity condition (category 2) needs the new inner values: `ppe_vicinity`."""
+def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef,
+                   support2, c0, dt, rho0, rhoref, kernel_sum, with_vcs, with_vem2,
+                   p_vcs_old, p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
+    """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the Jacobi
+    sweep of p_VCS / p_VEM-II with the Dirichlet (categories 0, 1, 4) and wall conditions.
+    The vicinity condition (category 2) needs the new inner values: `ppe_vicinity`."""
+    d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
+    d_vem2 = 1.0 / (rho0 * c0 * c0 * dt * dt)
+    c2dt = c0 * c0 * dt
     for i in prange(pos.shape[0]):
         ki = kind[i]
+        xi = pos[i, 0]
+        zi = pos[i, 1]
         if ki == WALL:
+            divu_fluid[i] = 0.0
+            p_vem[i] = 0.0
             sw = 0.0
-            sp = 0.0
-            xi = pos[i, 0]
-            zi = pos[i, 1]
+            s1 = 0.0
+            s2 = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
                 j = nb_index[k]
                 if kind[j] != FLUID:
@@ -48,21 +59,20 @@ def ppe_jacobi(pos, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef
                     continue
                 w = wendland_w(math.sqrt(r2), inv_h, w_a)
                 sw += w
-                sp += p_old[j] * w
-            p_new[i] = sp / sw if sw > 0.0 else 0.0
+                s1 += p_vcs_old[j] * w
+                s2 += p_vem2_old[j] * w
+            p_vcs_new[i] = s1 / sw if sw > 0.0 and with_vcs else 0.0
+            p_vem2_new[i] = s2 / sw if sw > 0.0 and with_vem2 else 0.0
             continue
         if ki != FLUID:
-            p_new[i] = 0.0
             continue
-        c = cat[i]
-        if c == 0 or c == 1 or c == 4:
-            p_new[i] = 0.0
-            continue
-        xi = pos[i, 0]
-        zi = pos[i, 1]
+        uxi = vel[i, 0]
+        uzi = vel[i, 1]
         rhoi = rho[i]
+        dv = 0.0
         a_sum = 0.0
-        pa = 0.0
+        pa1 = 0.0
+        pa2 = 0.0
         for k in range(nb_start[i], nb_start[i + 1]):
             j = nb_index[k]
             kj = kind[j]
@@ -74,20 +84,38 @@ def ppe_jacobi(pos, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef
             if r2 > support2 or r2 < 1e-18:
                 continue
             fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
+            if kj == FLUID:
+                dv -= mass[j] / rho[j] * fr * ((uxi - vel[j, 0]) * dx + (uzi - vel[j, 1]) * dz)
             rs = rhoi + rho[j]
-            a = 8.0 * mass[j] / (rs * rs) * (-fr)      # (-r.gradW)/r^2 = -F
+            a = 8.0 * mass[j] / (rs * rs) * (-fr)      # (-r . grad W)/r^2 = -F
             a_sum += a
-            pa += a * p_old[j]
-        p_new[i] = (pa + source[i]) / (a_sum + diag)
+            pa1 += a * p_vcs_old[j]
+            pa2 += a * p_vem2_old[j]
+        divu_fluid[i] = dv
+        p_vem[i] = -rhoi * c2dt * dv
+        c = cat[i]
+        dirichlet = c == 0 or c == 1 or c == 4
+        if with_vcs and not dirichlet:
+            src = (kernel_sum[i] - rhoref) / (rhoref * dt * dt)
+            p_vcs_new[i] = (pa1 + src) / (a_sum + d_vcs)
+        else:
+            p_vcs_new[i] = 0.0
+        if with_vem2 and not dirichlet:
+            p_vem2_new[i] = (pa2 - dv / dt) / (a_sum + d_vem2)
+        else:
+            p_vem2_new[i] = 0.0
 
 
 @numba.njit(parallel=True, cache=True)
-def ppe_vicinity(pos, kind, cat, nb_start, nb_index, support, p_new, p_out):
-    """Category-2 particles take the new value of the nearest inner (cat 3) neighbour
-    scaled by (2h - d*)/(2h); everything else is copied."""
+def ppe_vicinity(pos, kind, cat, nb_start, nb_index, support, p_vcs_new, p_vem2_new,
+                 p_vcs, p_vem2):
+    """Category-2 particles take the new values of the nearest inner (cat 3) neighbour
+    scaled by (2h - d*)/(2h) (0 if none); every other particle copies its new values.
+    Writes the persistent arrays p_vcs, p_vem2."""
     for i in prange(pos.shape[0]):
         if kind[i] != FLUID or cat[i] != 2:
-            p_out[i] = p_new[i]
+            p_vcs[i] = p_vcs_new[i]
+            p_vem2[i] = p_vem2_new[i]
             continue
         xi = pos[i, 0]
         zi = pos[i, 1]
@@ -104,6 +132,9 @@ def ppe_vicinity(pos, kind, cat, nb_start, nb_index, support, p_new, p_out):
                 best = r2
                 best_j = j
         if best_j < 0:
-            p_out[i] = 0.0
+            p_vcs[i] = 0.0
+            p_vem2[i] = 0.0
         else:
-            p_out[i] = p_new[best_j] * (support - math.sqrt(best)) / support
+            f = (support - math.sqrt(best)) / support
+            p_vcs[i] = p_vcs_new[best_j] * f
+            p_vem2[i] = p_vem2_new[best_j] * f

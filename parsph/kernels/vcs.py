@@ -1,9 +1,14 @@
-"""Volume-conservation shifting, VCS (Khayyer et al. 2022; schemes.md §7.4): the shift
-from the gradient of the VCS pressure, with the correction matrix L_i:
+"""The corrections that follow from the step's pressures (schemes.md §5.2, §7.4), in one
+pass over the neighbours:
 
-    dr_i = -(dt^2 / rho_i) sum_{j in F u B} (p_j - p_i) (m_j/rho_j) L_i grad_i W_ij   [m]
+VEM / VEM+ acceleration of a corrective pressure P (p_VEM, or p_VEM + p_VEM-II), fluid
+neighbours only:
+    a_i = -sum_{j in F} m_j (P_i + P_j)/(rho_i rho_j) grad_i W_ij
+    a_i = -sum_{j in F} m_j (P_j - P_i)/(rho_i rho_j) grad_i W_ij    if P_i <= 0, cat_i = 3
 
-0 for splash particles (category 0), |dr| capped at h/20 keeping the direction.
+VCS shift (Khayyer et al. 2022) from the L-corrected gradient of p_VCS, fluid and walls:
+    dr_i = -(dt^2 / rho_i) sum_j (p_j - p_i) (m_j/rho_j) L_i grad_i W_ij        [m]
+    0 for splash particles (category 0), |dr| capped at h/20 keeping the direction.
 """
 import math
 
@@ -15,16 +20,23 @@ from .wendland import wendland_f
 
 
 @numba.njit(parallel=True, cache=True)
-def vcs_shift(pos, rho, mass, kind, cat, corr, nb_start, nb_index, inv_h, f_coef, support2,
-              p_vcs, dt, cap, shift):
+def corrective_terms(pos, rho, mass, kind, cat, corr, nb_start, nb_index, inv_h, f_coef,
+                     support2, with_vem, p_corr, with_vcs, p_vcs, dt, cap, acc_vem, shift):
     for i in prange(pos.shape[0]):
+        acc_vem[i, 0] = 0.0
+        acc_vem[i, 1] = 0.0
         shift[i, 0] = 0.0
         shift[i, 1] = 0.0
-        if kind[i] != FLUID or cat[i] == 0:
+        if kind[i] != FLUID:
             continue
         xi = pos[i, 0]
         zi = pos[i, 1]
-        pi_ = p_vcs[i]
+        rhoi = rho[i]
+        pc = p_corr[i]
+        tic = pc <= 0.0 and cat[i] == 3
+        pv = p_vcs[i]
+        ax = 0.0
+        az = 0.0
         gx = 0.0
         gz = 0.0
         for k in range(nb_start[i], nb_start[i + 1]):
@@ -38,15 +50,25 @@ def vcs_shift(pos, rho, mass, kind, cat, corr, nb_start, nb_index, inv_h, f_coef
             if r2 > support2 or r2 < 1e-18:
                 continue
             fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-            c = (p_vcs[j] - pi_) * mass[j] / rho[j] * fr
-            gx += c * dx
-            gz += c * dz
-        f = -dt * dt / rho[i]
-        sx = f * (corr[i, 0] * gx + corr[i, 1] * gz)
-        sz = f * (corr[i, 2] * gx + corr[i, 3] * gz)
-        norm = math.sqrt(sx * sx + sz * sz)
-        if norm > cap:
-            sx *= cap / norm
-            sz *= cap / norm
-        shift[i, 0] = sx
-        shift[i, 1] = sz
+            vj = mass[j] / rho[j]
+            if with_vem and kj == FLUID:
+                pp = p_corr[j] - pc if tic else pc + p_corr[j]
+                c = -vj * pp / rhoi * fr
+                ax += c * dx
+                az += c * dz
+            if with_vcs:
+                c = (p_vcs[j] - pv) * vj * fr
+                gx += c * dx
+                gz += c * dz
+        acc_vem[i, 0] = ax
+        acc_vem[i, 1] = az
+        if with_vcs and cat[i] != 0:
+            f = -dt * dt / rhoi
+            sx = f * (corr[i, 0] * gx + corr[i, 1] * gz)
+            sz = f * (corr[i, 2] * gx + corr[i, 3] * gz)
+            norm = math.sqrt(sx * sx + sz * sz)
+            if norm > cap:
+                sx *= cap / norm
+                sz *= cap / norm
+            shift[i, 0] = sx
+            shift[i, 1] = sz
