@@ -77,16 +77,20 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from .integrator import RunStopped
     from .io.state import StateFileError
+    from .parallel import world
+    # errors below are reached by every rank alike (same input, global reductions):
+    # report once, exit with the same code everywhere
+    say = print if world()[0] == 0 else (lambda *a, **k: None)
     try:
         return {"run": cmd_run, "info": cmd_info, "diff": cmd_diff}[args.command](args)
     except (CaseError, StateFileError) as e:
-        print(f"parsph: error: {e}", file=sys.stderr)
+        say(f"parsph: error: {e}", file=sys.stderr)
         return 2
     except RunStopped as e:
-        print(f"parsph: run stopped: {e}", file=sys.stderr)
+        say(f"parsph: run stopped: {e}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
-        print("parsph: interrupted", file=sys.stderr)
+        say("parsph: interrupted", file=sys.stderr)
         return 130
 
 

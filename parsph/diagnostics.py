@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .case_setup import tank_bottom
-from .kernels import FLUID, WALL
+from .kernels import FLUID, LOST
 from .kernels.eos import tait_pressure
 from .kernels.fluid import dummy_wall_pressure
 from .kernels.probes import shepard_at_points
@@ -57,8 +57,11 @@ class Diagnostics:
         k = len(pts)
         sums = np.zeros(k)
         vals = np.zeros(k)
+        kind = s.p.kind
+        if s.domain.size > 1:   # halo copies are summed by their owners
+            kind = np.where(s.domain.owned(s.p), kind, LOST).astype(kind.dtype)
         if k:
-            shepard_at_points(pts, s.p.pos, rho, s.p.mass, s.p.kind, values, include_walls,
+            shepard_at_points(pts, s.p.pos, rho, s.p.mass, kind, values, include_walls,
                               g.x0, g.z0, 1.0 / g.cell, s.domain.cell_start, g.ncx, g.ncz,
                               s.inv_h, s.w_a, s.support2, vals, sums)
         sums = s.domain.allsum(sums)
@@ -117,17 +120,17 @@ class Diagnostics:
         return out
 
     def fields(self):
-        """Particle fields of the current state for OUT/fields/ (owned particles)."""
+        """Particle fields of the current state for OUT/fields/: every rank's owned
+        particles on rank 0 (None on the other ranks)."""
         s = self.s
         p = s.p
-        own = s.domain.owned(p)
         if self.press is None:
             self.press = self.current_pressure()[0]
         s.preinteraction(include_walls=True)   # same state: fluid values are unchanged
-        return {"pos": p.pos[own], "vel": p.vel[own], "pressure": self.press[own],
-                "rho": p.rho[own], "category": p.cat[own], "divu": p.divu[own],
-                "kernel_density": p.kernel_sum[own] / s.rhoref, "gid": p.gid[own],
-                "kind": p.kind[own]}
+        return s.domain.gather({
+            "pos": p.pos, "vel": p.vel, "pressure": self.press, "rho": p.rho,
+            "category": p.cat, "divu": p.divu, "kernel_density": p.kernel_sum / s.rhoref,
+            "gid": p.gid, "kind": p.kind})
 
 
 def surface_elevation(z, shepard_sum, level=SHEPARD_MIN):

@@ -106,10 +106,11 @@ class Solver:
         surface_pass_b(p.pos, p.rho, p.mass, p.kind, p.conc, p.corr, p.posdiv, p.n_fluid_nb,
                        float(self.n0), *self.cells(), d.h, self.inv_h, self.f_coef,
                        self.support2, p.normal, p.cat)
-        self.domain.refresh(p, "cat")
+        self.domain.refresh(p, "cat", "normal")
         surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), d.support,
                        self.case.particles.dp, p.cat_tmp)
         p.cat[:] = p.cat_tmp
+        self.domain.refresh(p, "cat")
 
     def scheme_preinteraction(self, dt):
         """VEM / VEM+ pressures and acceleration, VCS pressure and shift, from the state at
@@ -197,6 +198,7 @@ class Solver:
         dt_p = self.stage_interaction()
         predictor_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
                          p.psi_n, p.acc, p.drho, p.dpsi, self.gx, self.gz, dt)
+        self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
         moved = p.pos - p.pos_sorted
         local = float(np.sqrt((moved * moved).sum(axis=1)).max()) if p.n else 0.0

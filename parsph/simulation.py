@@ -17,7 +17,7 @@ from .io.fields import write_fields
 from .io.state import write_state
 from .io.timeseries import TimeseriesWriter
 from .kernels import FLUID
-from .parallel import SerialDomain
+from .parallel import make_domain, world
 from .schemes import scheme_label
 
 
@@ -51,17 +51,23 @@ class Schedule:
 
 
 class Logger:
-    def __init__(self, path, echo=True):
-        self.file = open(path, "a", buffering=1)
-        self.echo = echo
+    """OUT/log.txt and stdout, from rank 0 only (`active` False elsewhere)."""
+
+    def __init__(self, path, echo=True, active=True):
+        self.active = active
+        self.file = open(path, "a", buffering=1) if active else None
+        self.echo = echo and active
 
     def __call__(self, msg):
+        if not self.active:
+            return
         self.file.write(msg + "\n")
         if self.echo:
             print(msg, flush=True)
 
     def close(self):
-        self.file.close()
+        if self.file:
+            self.file.close()
 
 
 def build_solver(case: Case, domain=None):
@@ -69,7 +75,7 @@ def build_solver(case: Case, domain=None):
     particles = build_particles(case, d)
     motion = build_motion(case)
     grid = build_grid(case, d, particles.pos_ref, motion)
-    domain = domain or SerialDomain(grid)
+    domain = domain or make_domain(grid)
     return Solver(case, d, particles, motion, domain)
 
 
@@ -77,22 +83,29 @@ class Run:
     def __init__(self, case: Case, out_dir, echo=True):
         self.case = case
         self.out = Path(out_dir)
-        self.out.mkdir(parents=True, exist_ok=True)
-        self.log = Logger(self.out / "log.txt", echo=echo)
-        (self.out / "run.toml").write_text(resolved_case_toml(case))
+        self.root = world()[0] == 0
+        if self.root:
+            self.out.mkdir(parents=True, exist_ok=True)
+            (self.out / "run.toml").write_text(resolved_case_toml(case))
+        self.log = Logger(self.out / "log.txt", echo=echo, active=self.root)
         self.label = scheme_label(case)
         t0 = wallclock.perf_counter()
         self.solver = build_solver(case)
         s = self.solver
-        n_f = int((s.p.kind == FLUID).sum())
+        own = s.domain.owned(s.p)
+        n_f = s.domain.allsum(int((s.p.kind[own] == FLUID).sum()))
+        self.n_total = s.domain.allsum(int(s.p.kind[own].size))
         self.log(f"parsph {__version__}: {case.case.name} ({self.label}), {n_f} fluid + "
-                 f"{s.p.n - n_f} wall particles, h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
+                 f"{self.n_total - n_f} wall particles on {s.domain.size} rank(s), "
+                 f"h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
                  f"dt0 = {s.dt:.3e} s, rhoref = {s.rhoref:.6f}; set-up "
                  f"{wallclock.perf_counter() - t0:.1f} s")
         self.diag = Diagnostics(s)
         attrs = {"case": case.case.name, "label": self.label, "code_version": __version__,
                  "derived": json.loads(json.dumps(s.d.__dict__))}
-        self.ts = TimeseriesWriter(self.out / "timeseries.h5", timeseries_variables(case), attrs)
+        self.ts = (TimeseriesWriter(self.out / "timeseries.h5", timeseries_variables(case),
+                                    attrs) if self.root else None)
+        self.rows = 0
         out = case.output
         self.ts_schedule = Schedule(out.timeseries_every)
         self.fields_schedule = Schedule(out.fields_every)
@@ -100,14 +113,19 @@ class Run:
 
     def write_outputs(self, final=False):
         s = self.solver
-        if self.ts_schedule.due(s.time) or (final and self.ts.rows and
+        if self.ts_schedule.due(s.time) or (final and self.rows and
                                             s.time > self.last_row_time):
-            self.ts.append(s.time, self.diag.row())
+            row = self.diag.row()
+            if self.ts is not None:
+                self.ts.append(s.time, row)
+            self.rows += 1
             self.last_row_time = s.time
             if self.ts_schedule.due(s.time):
                 self.ts_schedule.advance(s.time)
         if self.fields_schedule.due(s.time) or final:
-            write_fields(self.out, self.field_index, s.time, self.diag.fields())
+            fields = self.diag.fields()
+            if self.root:
+                write_fields(self.out, self.field_index, s.time, fields)
             self.field_index += 1
             if self.fields_schedule.due(s.time):
                 self.fields_schedule.advance(s.time)
@@ -115,7 +133,7 @@ class Run:
 
     def final_state(self):
         s = self.solver
-        return s.p.state(), {
+        return s.domain.gather(s.p.state()), {
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "label": self.label, "code_version": __version__,
@@ -147,12 +165,13 @@ class Run:
         elapsed = wallclock.perf_counter() - start
         self.write_outputs(final=True)
         fields, attrs = self.final_state()
-        write_state(self.out / "final.h5", fields, attrs)
-        self.ts.close()
+        if self.root:
+            write_state(self.out / "final.h5", fields, attrs)
+            self.ts.close()
         steps = s.step_count - step0
         self.log(f"done: t = {s.time:.6f} s, {steps} steps in {elapsed:.1f} s "
                  f"({steps / max(elapsed, 1e-9):.1f} steps/s, "
-                 f"{steps * s.p.n / max(elapsed, 1e-9):.3g} particle-steps/s), "
+                 f"{steps * self.n_total / max(elapsed, 1e-9):.3g} particle-steps/s), "
                  f"{s.n_lost} particles lost, {s.n_dt_min} steps at dt_min; "
                  f"final state {self.out / 'final.h5'}")
         self.log.close()
@@ -163,8 +182,9 @@ class Run:
         sim_rate = sim_elapsed / elapsed if elapsed > 0 else 0.0
         eta = (t_end - s.time) / sim_rate if sim_rate > 0 else math.inf
         self.log(f"t = {s.time:.4f} / {t_end:g} s  step {s.step_count}  dt {s.dt:.3e} s  "
-                 f"{rate:.1f} steps/s  {rate * s.p.n:.3g} particle-steps/s  "
-                 f"imbalance {s.domain.imbalance(s.p):.2f}  ETA {format_duration(eta)}")
+                 f"{rate:.1f} steps/s  {rate * self.n_total:.3g} particle-steps/s  "
+                 f"imbalance {s.domain.imbalance(s.p):.2f} ({s.domain.n_rebalances} "
+                 f"re-cuts)  ETA {format_duration(eta)}")
 
 
 def format_duration(seconds):

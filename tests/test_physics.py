@@ -62,6 +62,8 @@ def test_hydrostatic_stays_at_rest(hydro):
     # of the long-wave speed sqrt(gH) (here 2.2 m/s), largest at the free-surface/wall
     # corners; a leaking corner or a wrong wall pressure starts a free fall,
     # sqrt(2 g dp) = 0.63 m/s within 0.1 s. Bound 0.02 sqrt(gH) = 0.044 m/s.
+    print(f"\nhydrostatic: max|u| = {rec['umax']:.4g} m/s = "
+          f"{rec['umax'] / math.sqrt(d.g_abs * H):.4g} sqrt(gH)")
     assert rec["umax"] < 0.02 * math.sqrt(d.g_abs * H), rec["umax"]
     # total fluid momentum stays ~0: P = M dz_G/dt of the column's acoustic breathing.
     # Its velocity scale is (g dp/2)/c0 (the pressure error of half a spacing at the
@@ -69,6 +71,8 @@ def test_hydrostatic_stays_at_rest(hydro):
     # round-off: 1e-10 M sqrt(gH).
     M = float(ds.mass[0])
     scale = M * math.sqrt(d.g_abs * H)
+    print(f"hydrostatic: max|P|/(M sqrt(gH)) = {rec['pmax'] / scale}, max|eta - H| = "
+          f"{np.abs(ds.elevation_centre.values - H).max():.3g} m")
     assert rec["pmax"][1] < 5e-3 * scale, rec["pmax"] / scale
     assert rec["pmax"][0] < 1e-10 * scale, rec["pmax"] / scale
     # the free surface stays flat at the still level: gauge within dp/4 of H all along
@@ -91,6 +95,8 @@ def test_hydrostatic_probe_pressures(hydro):
     # interpolation at the wall (dummy-wall extrapolation) and the residual acoustic
     # oscillation (+-0.3 % after 0.8 s), and catches e.g. a missing hydrostatic term in
     # the wall pressure (-10 % at the bottom).
+    print(f"\nhydrostatic: p_bottom = {p_bot:.2f} Pa ({100 * (p_bot / (rho0 * g * H) - 1):+.3f} %),"
+          f" p_mid = {p_mid:.2f} Pa ({100 * (p_mid / (rho0 * g * (H - z_mid)) - 1):+.3f} %)")
     assert p_bot == pytest.approx(rho0 * g * H, rel=0.02)
     assert p_mid == pytest.approx(rho0 * g * (H - z_mid), rel=0.02)
 
@@ -108,6 +114,7 @@ def test_hydrostatic_mass_and_volume(hydro):
     # g H / (2 c0^2) = 1.25e-3 relative on average. A spurious drift of the mean density
     # would show here; bound 1e-4, 8 % of the whole compression of the column.
     v = ds.volume.values
+    print(f"\nhydrostatic: max volume drift {np.abs(v / v[0] - 1.0).max():.3g}")
     assert np.abs(v / v[0] - 1.0).max() < 1e-4, np.abs(v / v[0] - 1.0).max()
 
 
@@ -170,6 +177,8 @@ def test_standing_wave_period(standing_wave):
     assert len(tc) >= 3, tc
     assert sw["proj"][0] > 0
     T_meas = tc[2] - tc[0]
+    print(f"\nstanding wave: T = {T_meas:.4f} s vs linear {T:.4f} s "
+          f"({100 * (T_meas / T - 1):+.2f} %), crossings {tc[:3]}")
     assert T_meas == pytest.approx(T, rel=0.03), (T_meas, T)
     assert np.diff(tc[:3]) == pytest.approx([T / 2, T / 2], rel=0.03)
     assert tc[0] == pytest.approx(T / 4, rel=0.03)
@@ -179,6 +188,7 @@ def test_standing_wave_period(standing_wave):
     # every 25 steps, 0.02 s = 0.6 % of T).
     ec = zero_crossings(sw["et"], sw["elev"])
     assert len(ec) >= 2, ec
+    print(f"standing wave: elevation half period {ec[1] - ec[0]:.4f} s (T/2 = {T / 2:.4f})")
     assert ec[1] - ec[0] == pytest.approx(T / 2, rel=0.03)
     # and its amplitude is the linear one, A = eps H / 2 = 0.05: peak of
     # eta(0.1) - eta(1) = A (cos(0.1 pi) + 1) = 0.0976 within 20 % (gauge interpolation
@@ -186,6 +196,7 @@ def test_standing_wave_period(standing_wave):
     A = sw["case"].fluid.wave_epsilon * sw["case"].fluid.depth / 2
     first = sw["et"] < 0.5 * sw["T"]
     peak = np.abs(sw["elev"][first]).max()
+    print(f"standing wave: elevation peak {peak:.4f} m vs {A * (math.cos(0.1 * math.pi) + 1):.4f}")
     assert peak == pytest.approx(A * (math.cos(0.1 * math.pi) + 1), rel=0.2)
 
 
@@ -199,12 +210,20 @@ def test_standing_wave_energy_does_not_grow(standing_wave):
     # differs from 1/2 rho g eta^2 by O(dp): an excursion of a few % of the wave energy
     # (measured +2.5 %). An unstable scheme would grow without bound: bound +5 %.
     assert dE.max() < 0.05 * ke0, dE.max() / ke0
-    # Phase-matched: at the zero crossings of u (all energy potential) the energy must
-    # not increase from one crossing to the next (tolerance 0.5 % of the wave energy for
-    # the sampling and the elastic exchange); the inviscid scheme only dissipates.
+    # Phase-matched, one period apart (same wave shape, so the lattice and elastic
+    # contributions cancel): at the first and third zero crossings of u (T/4 and 5T/4,
+    # all energy potential, same sign of the elevation), and at t = 0 and t = T (all
+    # kinetic, T measured) the energy must not have increased. Tolerance 0.5 % of the
+    # wave energy for the sampling (one step, 2e-4 T); the inviscid scheme only
+    # dissipates (the Riemann limiter).
     tc = zero_crossings(t, sw["proj"])
     Ec = np.interp(tc, t, dE)
-    assert np.all(np.diff(Ec) < 0.005 * ke0), Ec / ke0
+    print(f"\nstanding wave: KE0 = {ke0:.4f} J/m, max dE/KE0 = {dE.max() / ke0:+.4f}, "
+          f"dE/KE0 at crossings {Ec / ke0}, at T {np.interp(tc[2] - tc[0], t, dE) / ke0:+.4f},"
+          f" end {dE[-1] / ke0:+.4f}")
+    assert Ec[2] < Ec[0] + 0.005 * ke0, Ec / ke0
+    T_meas = tc[2] - tc[0]
+    assert np.interp(T_meas, t, dE) < 0.005 * ke0, np.interp(T_meas, t, dE) / ke0
     # and over the whole run: the last 0.1 T holds less energy than the first 0.1 T
     T = sw["T"]
     assert dE[t > t[-1] - 0.1 * T].mean() < dE[t < 0.1 * T].mean() + 0.005 * ke0
@@ -256,6 +275,8 @@ def test_rotating_walls_follow_rigid_motion_exactly(rotating):
     piv = np.asarray(case.motion.pivot)
     d = np.hypot(*(p.pos[w] - piv).T)
     d0 = np.hypot(*(p.pos_ref[w] - piv).T)
+    print(f"\nrotating: max angle {math.degrees(rotating['max_angle']):.3f} deg, "
+          f"t = {s.time:.4f} s, max | |x-pivot| - |X-pivot| | = {np.abs(d - d0).max():.3g} m")
     assert np.abs(d - d0).max() < 1e-12
     # and the pairwise wall distances too (rigid body), checked on a subset
     idx = np.arange(0, w.sum(), 37)
@@ -310,6 +331,8 @@ def test_still_water_spheric_stays_still(still_spheric):
     # ~0.08 sqrt(g dp) (measured here and in the hydrostatic tank); a particle leaking
     # through a wall would fall freely, sqrt(2 g dp) = 1.4 sqrt(g dp). Bound
     # 0.15 sqrt(g dp) = 0.041 m/s (= 0.04 sqrt(g H)).
+    print(f"\nstill SPHERIC: max|u| = {r['umax']:.4g} m/s = "
+          f"{r['umax'] / math.sqrt(d.g_abs * dp):.3g} sqrt(g dp), lost {s.n_lost}")
     assert r["umax"] < 0.15 * math.sqrt(d.g_abs * dp), r["umax"]
     # all fluid inside the tank interior, below the initial top row + dp/2
     p = s.p
@@ -328,6 +351,7 @@ def test_still_water_spheric_momentum(still_spheric):
     # (depth 0.093 m vs 12 rows x 7.5 mm = 0.090 m): velocity scale
     # g (H_fill - H_column) / c0 = 1.5e-3 m/s = 1.6e-3 sqrt(gH). Bound 5e-3 M sqrt(gH).
     # P_x vanishes by the left-right symmetry of the set-up: round-off, 1e-10.
+    print(f"\nstill SPHERIC: max|P|/(M sqrt(gH)) = {r['pmax'] / scale}")
     assert r["pmax"][1] < 5e-3 * scale, r["pmax"] / scale
     assert r["pmax"][0] < 1e-10 * scale, r["pmax"] / scale
 
@@ -388,6 +412,7 @@ def test_isolated_patch_momentum_round_off(extra):
         worst = max(worst, float(np.abs(P - P0).max()) / scale)
         tic += int(((p.cat == 3) & (p.press <= 0)).sum())
     assert s.n_lost == 0
+    print(f"\nisolated patch: max |P - P0| / sum m|u| = {worst:.3g}")
     assert tic == 0                      # precondition: the TIC branch never ran
     assert worst < 1e-13, worst
     # the particles did interact (momentum was exchanged between them)

@@ -35,8 +35,10 @@ def surface_pass_a(pos, vel, rho, mass, kind, nb_start, nb_index,
     w0 = w_a
     for i in prange(n):
         ki = kind[i]
-        if ki != FLUID and not (include_walls and ki == WALL):
-            continue
+        if ki != FLUID:
+            conc[i] = 0.0   # walls count as C = 0 in the fluid normals (§8.3 quirk)
+            if not (include_walls and ki == WALL):
+                continue
         xi = pos[i, 0]
         zi = pos[i, 1]
         uxi = vel[i, 0]
@@ -95,8 +97,6 @@ def surface_pass_a(pos, vel, rho, mass, kind, nb_start, nb_index,
             posdiv[i] = pd
             n_fluid_nb[i] = nf
             wall_dist[i] = wd
-        else:
-            conc[i] = 0.0
 
 
 @numba.njit(parallel=True, cache=True)

@@ -10,6 +10,8 @@ from ..neighbors import CellGrid, NeighbourListBuilder
 class SerialDomain:
     rank = 0
     size = 1
+    n_rebalances = 0
+    n_migrated = 0
 
     def __init__(self, grid: CellGrid):
         self.grid = grid
@@ -46,8 +48,12 @@ class SerialDomain:
         return value
 
     def owned(self, particles):
-        """Index range of the particles this rank owns."""
+        """The particles this rank owns (an index usable on every field)."""
         return slice(0, particles.n)
+
+    def gather(self, fields):
+        """Owned rows of every rank on rank 0: here, everything."""
+        return fields
 
     def imbalance(self, particles):
         return 1.0
