@@ -3,7 +3,7 @@
 SHELL := /bin/bash
 VENV ?= $(CURDIR)/.venv
 PY := $(VENV)/bin/python
-NP ?= 1
+NP ?= 2
 ENV := source scripts/env.sh &&
 
 .PHONY: setup demo test bench docs clean
@@ -12,7 +12,7 @@ setup:
 	@bash scripts/setup
 
 demo: setup
-	$(ENV) mpirun -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo
+	$(ENV) NUMBA_NUM_THREADS=1 mpirun -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo
 	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo/plots
 
 test: setup

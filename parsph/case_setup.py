@@ -74,8 +74,11 @@ def build_particles(case: Case, d: Derived) -> ParticleSet:
     pos = np.concatenate([fluid, walls])
     rho = np.empty(n)
     surface = tank_bottom(case) + case.fluid.depth
-    rho[:nf] = geometry.hydrostatic_density(fluid[:, 1], surface, ph.rho0, d.g_abs, d.B,
-                                            ph.gamma)
+    if d.g_abs > 0:
+        rho[:nf] = geometry.hydrostatic_density(fluid[:, 1], surface, ph.rho0, d.g_abs, d.B,
+                                                ph.gamma)
+    else:
+        rho[:nf] = ph.rho0
     rho[nf:] = ph.rho0
     vel = np.zeros((n, 2))
     if case.fluid.initial_velocity == "standing_wave":

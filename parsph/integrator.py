@@ -143,7 +143,7 @@ class Solver:
         p = self.p
         own = self.domain.owned(p)
         fluid = p.kind[own] == FLUID
-        return float(self.domain.allmax(float(p.kernel_sum[own][fluid].max())))
+        return float(self.domain.allmax(float(p.kernel_sum[own][fluid].max(initial=-np.inf))))
 
     def stage_interaction(self):
         """Pressures, dummy-wall BC and the fluid interaction at the current stage; returns

@@ -86,6 +86,18 @@ class ParticleSet:
         except KeyError:
             raise AttributeError(name) from None
 
+    def __setattr__(self, name, value):
+        # `p.shift += x` rebinds the attribute: keep it pointing into `arrays`, or a
+        # later take() would leave a stale array of the old length behind
+        arrays = self.__dict__.get("arrays")
+        if arrays is not None and name in arrays:
+            if np.shape(value) != arrays[name].shape:
+                raise ValueError(f"particle field {name}: cannot assign shape "
+                                 f"{np.shape(value)} to {arrays[name].shape}")
+            arrays[name][...] = value
+        else:
+            object.__setattr__(self, name, value)
+
     @property
     def n(self):
         return len(self.arrays["gid"])

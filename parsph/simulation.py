@@ -100,6 +100,10 @@ class Run:
                  f"h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
                  f"dt0 = {s.dt:.3e} s, rhoref = {s.rhoref:.6f}; set-up "
                  f"{wallclock.perf_counter() - t0:.1f} s")
+        per_rank = s.domain.allgather(int((s.p.kind[own] == FLUID).sum()))
+        if s.domain.size > 1:
+            self.log(f"fluid particles per rank at t = {s.time:g} s: "
+                     + " ".join(map(str, per_rank)))
         self.diag = Diagnostics(s)
         attrs = {"case": case.case.name, "label": self.label, "code_version": __version__,
                  "derived": json.loads(json.dumps(s.d.__dict__))}
@@ -137,7 +141,8 @@ class Run:
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "label": self.label, "code_version": __version__,
-            "case_toml": resolved_case_toml(self.case)}
+            "case_toml": resolved_case_toml(self.case), "ranks": s.domain.size,
+            "n_migrated": s.domain.n_migrated, "n_rebalances": s.domain.n_rebalances}
 
     def run(self, t_end=None):
         s = self.solver
@@ -172,7 +177,8 @@ class Run:
         self.log(f"done: t = {s.time:.6f} s, {steps} steps in {elapsed:.1f} s "
                  f"({steps / max(elapsed, 1e-9):.1f} steps/s, "
                  f"{steps * self.n_total / max(elapsed, 1e-9):.3g} particle-steps/s), "
-                 f"{s.n_lost} particles lost, {s.n_dt_min} steps at dt_min; "
+                 f"{s.n_lost} particles lost, {s.n_dt_min} steps at dt_min, "
+                 f"{s.domain.n_migrated} migrations, {s.domain.n_rebalances} re-cuts; "
                  f"final state {self.out / 'final.h5'}")
         self.log.close()
 

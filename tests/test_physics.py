@@ -67,13 +67,13 @@ def test_hydrostatic_stays_at_rest(hydro):
     assert rec["umax"] < 0.02 * math.sqrt(d.g_abs * H), rec["umax"]
     # total fluid momentum stays ~0: P = M dz_G/dt of the column's acoustic breathing.
     # Its velocity scale is (g dp/2)/c0 (the pressure error of half a spacing at the
-    # surface) ~ 2e-3 m/s = 1e-3 sqrt(gH): bound 5e-3 M sqrt(gH). By symmetry P_x is
+    # surface) ~ 2e-3 m/s = 1e-3 sqrt(gH): bound 2e-3 M sqrt(gH). By symmetry P_x is
     # round-off: 1e-10 M sqrt(gH).
     M = float(ds.mass[0])
     scale = M * math.sqrt(d.g_abs * H)
     print(f"hydrostatic: max|P|/(M sqrt(gH)) = {rec['pmax'] / scale}, max|eta - H| = "
           f"{np.abs(ds.elevation_centre.values - H).max():.3g} m")
-    assert rec["pmax"][1] < 5e-3 * scale, rec["pmax"] / scale
+    assert rec["pmax"][1] < 2e-3 * scale, rec["pmax"] / scale
     assert rec["pmax"][0] < 1e-10 * scale, rec["pmax"] / scale
     # the free surface stays flat at the still level: gauge within dp/4 of H all along
     elev = ds.elevation_centre.values
@@ -91,10 +91,10 @@ def test_hydrostatic_probe_pressures(hydro):
     z_mid = case.probes[1].z
     assert case.probes[0].z == 0.0 and z_mid == 0.25
     # p(z) = rho0 g (H - z): the bottom carries the weight of the column (its mass is
-    # exactly rho0 H per unit width). 2 % is the brief's bound; it covers the kernel
-    # interpolation at the wall (dummy-wall extrapolation) and the residual acoustic
-    # oscillation (+-0.3 % after 0.8 s), and catches e.g. a missing hydrostatic term in
-    # the wall pressure (-10 % at the bottom).
+    # exactly rho0 H per unit width). 2 %: it covers the kernel interpolation at the
+    # wall (the bottom probe sits on the wall surface, half its support in the dummy
+    # particles) and the residual acoustic oscillation (measured: +0.6 % bias, +-0.1 %
+    # oscillation over the last 0.2 s).
     print(f"\nhydrostatic: p_bottom = {p_bot:.2f} Pa ({100 * (p_bot / (rho0 * g * H) - 1):+.3f} %),"
           f" p_mid = {p_mid:.2f} Pa ({100 * (p_mid / (rho0 * g * (H - z_mid)) - 1):+.3f} %)")
     assert p_bot == pytest.approx(rho0 * g * H, rel=0.02)
@@ -405,15 +405,16 @@ def test_isolated_patch_momentum_round_off(extra):
     p = s.p
     P0 = (p.mass[:, None] * p.vel).sum(axis=0)
     scale = float((p.mass * np.hypot(p.vel[:, 0], p.vel[:, 1])).sum())
-    worst, tic = 0.0, 0
+    # TIC needs cat_i == 3 at the start of a step; count inner particles before each step
+    worst, n_inner = 0.0, int((p.cat[p.kind == FLUID] == 3).sum())
     for _ in range(300):
         s.step()
         P = (p.mass[:, None] * p.vel).sum(axis=0)
         worst = max(worst, float(np.abs(P - P0).max()) / scale)
-        tic += int(((p.cat == 3) & (p.press <= 0)).sum())
+        n_inner += int((p.cat[p.kind == FLUID] == 3).sum())
     assert s.n_lost == 0
     print(f"\nisolated patch: max |P - P0| / sum m|u| = {worst:.3g}")
-    assert tic == 0                      # precondition: the TIC branch never ran
+    assert n_inner == 0                  # precondition: the TIC branch never ran
     assert worst < 1e-13, worst
     # the particles did interact (momentum was exchanged between them)
     assert np.abs(p.vel - vel.mean(axis=0)).max() > 1e-3

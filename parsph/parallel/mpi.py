@@ -71,6 +71,9 @@ class MPIDomain:
             return out
         return self.comm.allreduce(value, op=MPI.SUM)
 
+    def allgather(self, value):
+        return self.comm.allgather(value)
+
     def owned(self, particles):
         return self.owned_mask
 

@@ -47,6 +47,9 @@ class SerialDomain:
     def allsum(self, value):
         return value
 
+    def allgather(self, value):
+        return [value]
+
     def owned(self, particles):
         """The particles this rank owns (an index usable on every field)."""
         return slice(0, particles.n)
