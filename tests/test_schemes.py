@@ -122,12 +122,12 @@ def check_sane(ds):
 # and in brackets the same run with time.cfl = 0.2001 instead of 0.2, which shows how
 # much a second-half average moves when the (chaotic) particle trajectories change:
 #                       divu_rms            divu_rms_inner      divu_rms_surface
-#   δR-SPH              0.02317 (0.02317)   0.01965 (0.01964)   0.02824 (0.02820)
-#   δR-SPH-VEM-HPDC     0.02290 (0.02327)   0.01903 (0.01909)   0.02823 (0.02887)
-#   δR-SPH-VEM+-HPDC    0.02527 (0.02419)   0.02054 (0.02014)   0.03176 (0.02985)
-# Run-to-run spread: <= 0.3 % for the inner rms of δR-SPH and VEM-HPDC, up to 1.6 % for
-# the total and 2.3 % for the surface rms of VEM-HPDC, 4.9 % for VEM+-HPDC. A "lower"
-# that means something must therefore exceed 1.5 % (inner) and 5 % (total, surface).
+#   δR-SPH              0.02298 (0.02312)   0.01947 (0.01958)   0.02798 (0.02818)
+#   δR-SPH-VEM-HPDC     0.02317 (0.02322)   0.01900 (0.01903)   0.02875 (0.02883)
+#   δR-SPH-VEM+-HPDC    0.02436 (0.02407)   0.02012 (0.01996)   0.03023 (0.02977)
+# Run-to-run spread: <= 0.6 % for the inner rms, <= 1.5 % for the total and surface rms.
+# A "lower" that means something must exceed 1.5 % for the inner rms (2.5x its spread)
+# and 3 % for the total and surface rms (2x their spread).
 
 
 def divu_means(ds):
@@ -136,7 +136,7 @@ def divu_means(ds):
 
 def test_vem_hpdc_lowers_interior_divergence(circular):
     # The part of the claim that holds: VEM-HPDC lowers the divergence of the inner
-    # particles (category 3) by 3.2 % (2.8 % with cfl = 0.2001), 10x the run-to-run
+    # particles (category 3) by 2.4 % (2.8 % with cfl = 0.2001), 4x the run-to-run
     # spread of that average; required: more than 1.5 %.
     _, base, _ = circular("δR-SPH")
     _, vem, _ = circular("δR-SPH-VEM-HPDC")
@@ -150,30 +150,31 @@ def test_vem_hpdc_lowers_interior_divergence(circular):
 
 def test_vem_hpdc_lowers_divu_rms(circular):
     # The paper's claim (benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
-    # Required: by more than the 5 % spread of these averages. Measured: 0.988 of δR-SPH
-    # (1.004 with cfl = 0.2001), i.e. no effect beyond noise: this test FAILS with
-    # parsph 0.1.0 (see the report: the fluid-only divergence of §5.1 near walls and the
-    # 5 % cap; the rms is dominated by the surface/wall-vicinity particles).
+    # Required: by more than 3 %. Measured: 1.008 x δR-SPH (1.004 with cfl = 0.2001), the
+    # surface rms 1.028 x (1.023): no reduction. This test FAILS with parsph 0.1.0; the
+    # reasons are in the report (the rms is dominated by the surface and wall-vicinity
+    # particles, where VEM's fluid-only divergence of §5.1 is not the divergence this
+    # diagnostic measures, and a_VEM is capped at 5 % of |a|).
     _, base, _ = circular("δR-SPH")
     _, vem, _ = circular("δR-SPH-VEM-HPDC")
     a, b = divu_means(base), divu_means(vem)
     ratio = b["divu_rms"] / a["divu_rms"]
     print(f"VEM-HPDC / δR-SPH: divu_rms {ratio:.4f}, surface "
           f"{b['divu_rms_surface'] / a['divu_rms_surface']:.4f}")
-    assert ratio < 0.95, f"VEM-HPDC divu_rms = {ratio:.3f} x δR-SPH: no reduction"
+    assert ratio < 0.97, f"VEM-HPDC divu_rms = {ratio:.3f} x δR-SPH: no reduction"
 
 
 def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
     # The paper's claim: VEM+-HPDC lowers divu_rms against δR-SPH, and removes the
     # divergence noise that VEM-HPDC leaves near the free surface and the walls
     # (categories 1, 2, 4): its surface rms must be lower than VEM-HPDC's by more than
-    # the 5 % spread, and its gain over VEM-HPDC must be larger at the surface than in
-    # the interior. Measured: divu_rms 1.091 x δR-SPH (1.044), surface 1.125 x VEM-HPDC
-    # (1.034), inner 1.079 x VEM-HPDC (1.055): VEM+ raises the divergence everywhere.
-    # This test FAILS with parsph 0.1.0 (see the report: with the §12 option-B PPE the
-    # compressibility term dominates the diagonal, so p_VEM-II ~ 0.87 p_VEM in the
-    # interior (correlation 0.997) and "sum" doubles VEM there, while the Dirichlet
-    # condition makes p_VEM-II = 0 on categories 0, 1, 4, where VEM+ = VEM).
+    # 3 %, and its gain over VEM-HPDC must be larger at the surface than in the interior.
+    # Measured: divu_rms 1.060 x δR-SPH (1.041 with cfl = 0.2001), surface 1.052 x
+    # VEM-HPDC (1.033), inner 1.059 x VEM-HPDC (1.049): VEM+ raises the divergence
+    # everywhere. This test FAILS with parsph 0.1.0 (see the report: with the §12
+    # option-B PPE the compressibility term dominates the diagonal, so p_VEM-II ~ 0.87
+    # p_VEM in the interior (correlation 0.997) and "sum" nearly doubles VEM there, while
+    # the Dirichlet condition makes p_VEM-II = 0 on categories 0, 1, 4, where VEM+ = VEM).
     _, base, _ = circular("δR-SPH")
     _, vem, _ = circular("δR-SPH-VEM-HPDC")
     _, vemp, _ = circular("δR-SPH-VEM+-HPDC")
@@ -185,8 +186,8 @@ def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
     inner = c["divu_rms_inner"] / b["divu_rms_inner"]
     print(f"VEM+-HPDC / δR-SPH: divu_rms {total:.4f}; VEM+-HPDC / VEM-HPDC: surface "
           f"{surf:.4f}, inner {inner:.4f}")
-    assert total < 0.95, f"VEM+-HPDC divu_rms = {total:.3f} x δR-SPH: no reduction"
-    assert surf < 0.95, f"VEM+-HPDC surface divu_rms = {surf:.3f} x VEM-HPDC"
+    assert total < 0.97, f"VEM+-HPDC divu_rms = {total:.3f} x δR-SPH: no reduction"
+    assert surf < 0.97, f"VEM+-HPDC surface divu_rms = {surf:.3f} x VEM-HPDC"
     assert surf < inner
 
 
@@ -196,12 +197,13 @@ def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
 
 def test_vcs_removes_kernel_density_drift(circular):
     # Without VCS the mean kernel-sum density of the inner particles (category 3) drifts
-    # away from 1 as the lattice disorders: measured over 1-2 s, mean 0.9769, i.e. -2.3 %
-    # (min |x - 1| 0.0225, max 0.0236). With VCS the one Jacobi step per time step pulls it
-    # back: mean 0.99980, max |x - 1| = 1.04e-3 over 1-2 s (the start-up transient, 1.1e-2
-    # at t ~ 0.6 s, has been absorbed by t = 1 s). Band 2e-3 = twice the measured VCS
-    # excursion; the drift must exceed 1e-2 = 5x that band for the comparison to mean
-    # anything (measured 10x).
+    # away from 1 as the lattice disorders: measured over 1-2 s, mean 0.97696, i.e.
+    # -2.3 % (|x - 1| between 0.022 and 0.024). With VCS the one Jacobi step per time step
+    # holds it: mean 0.99984, max |x - 1| = 2.7e-4 over 1-2 s, once the start-up
+    # transient (1e-2 at t ~ 0.6 s) has decayed; with the revision before 0f71495 (stale
+    # wall concentrations) the excursion was 1.0e-3, the start of that decay. Band 2e-3
+    # (7x the measured excursion); the drift must exceed 1e-2 = 5x the band (measured
+    # 11x) for the comparison to mean anything.
     _, base, _ = circular("δR-SPH")
     _, vcs, _ = circular("δR-SPH-VCS")
     for label, ds in (("δR-SPH", base), ("δR-SPH-VCS", vcs)):
@@ -227,18 +229,19 @@ def test_vcs_removes_kernel_density_drift(circular):
 def test_ops_expands_the_fluid_unless_vcs(circular):
     # Second-half averages (1-2 s), measured:
     #                      kernel density   E_p / E_p(0)   elevation at x = 0 [m]
-    #   δR-SPH                0.97685          0.94266          0.14432
-    #   δR-SPH-OPS            0.92456          0.97976          0.14891
-    #   δR-SPH-VCS            0.99980          0.91567          0.14051
-    #   δR-SPH-VCS-OPS        0.99963          0.91470          0.14019
+    #   δR-SPH                0.97696          0.94256          0.14433
+    #   δR-SPH-OPS            0.92568          0.97854          0.14872
+    #   δR-SPH-VCS            0.99984          0.91604          0.14089
+    #   δR-SPH-VCS-OPS        0.99952          0.91491          0.14032
     # (E_p falls from E_p(0) in every run: the lattice settles into the gaps along the
-    # curved wall; the comparison is between runs at the same times.)
-    # OPS without VCS: kernel density -5.2 %, E_p +3.9 %, surface +4.6 mm (0.46 dp).
-    # OPS with VCS:    kernel density -0.02 %, E_p -0.1 %, surface -0.3 mm.
+    # curved wall; the comparison is between runs at the same times. Run-to-run spread
+    # of these averages for δR-SPH, cfl 0.2 vs 0.2001: < 1e-5, 4e-5 and 1e-5 m.)
+    # OPS without VCS: kernel density -5.1 %, E_p +3.8 %, surface +4.4 mm (0.44 dp).
+    # OPS with VCS:    kernel density -0.03 %, E_p -0.12 %, surface -0.57 mm.
     # Required without VCS: at least half the measured effect (-2.5 %, +2 %, +2 mm).
-    # Required with VCS: |kernel density| < 0.25 %, |E_p| < 0.5 %, |surface| < 1 mm (15x,
-    # 5x and 3x the measured values), each also below a quarter of the effect without
-    # VCS in the same pair of runs.
+    # Required with VCS: |kernel density| < 0.25 %, |E_p| < 0.5 %, |surface| < 1 mm (8x,
+    # 4x and 1.75x the measured values), each also below a quarter of the effect
+    # without VCS in the same pair of runs (measured 0.006, 0.03, 0.13 of it).
     runs = {k: circular(k)[1] for k in ("δR-SPH", "δR-SPH-OPS", "δR-SPH-VCS",
                                          "δR-SPH-VCS-OPS")}
     for label, ds in runs.items():
