@@ -129,3 +129,15 @@ class NeighbourListBuilder:
         index = np.empty(start[-1], dtype=np.int32)
         _compact_rows(rows, start, index)
         return start, index
+
+
+def index_sorted(grid, builder, particles, sorted_cell):
+    """After particles were put in (cell, gid) order: their cell coordinates, the positions
+    the skin check measures from, the cell ranges and the neighbour list."""
+    particles.arrays["cell_x"] = sorted_cell % grid.ncx
+    particles.arrays["cell_z"] = sorted_cell // grid.ncx
+    particles.pos_sorted[:] = particles.pos
+    cell_start = grid.cell_start(sorted_cell)
+    nb_start, nb_index = builder.build(particles.pos, particles.cell_x, particles.cell_z,
+                                       cell_start, grid.ncx, grid.ncz, grid.cell)
+    return cell_start, nb_start, nb_index

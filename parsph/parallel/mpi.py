@@ -17,7 +17,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..kernels import LOST
-from ..neighbors import CellGrid, NeighbourListBuilder
+from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 
 
 def balanced_cuts(column_counts, size):
@@ -177,13 +177,8 @@ class MPIDomain:
         for r in list(self._recv):
             idx = self._recv[r]
             self._recv[r] = idx[np.argsort(particles.gid[idx], kind="stable")]
-        particles.arrays["cell_x"] = sorted_cell % self.grid.ncx
-        particles.arrays["cell_z"] = sorted_cell // self.grid.ncx
-        particles.pos_sorted[:] = particles.pos
-        self.cell_start = self.grid.cell_start(sorted_cell)
-        self.nb_start, self.nb_index = self.neighbours.build(
-            particles.pos, particles.cell_x, particles.cell_z, self.cell_start,
-            self.grid.ncx, self.grid.ncz, self.grid.cell)
+        self.cell_start, self.nb_start, self.nb_index = index_sorted(
+            self.grid, self.neighbours, particles, sorted_cell)
 
     @staticmethod
     def _append(particles, received, carry):

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..kernels import LOST
-from ..neighbors import CellGrid, NeighbourListBuilder
+from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 
 
 class SerialDomain:
@@ -27,13 +27,8 @@ class SerialDomain:
             particles.take(np.flatnonzero(keep), carry)
         order, sorted_cell = self.grid.sort_order(particles.pos, particles.gid)
         particles.take(order, carry)
-        particles.arrays["cell_x"] = sorted_cell % self.grid.ncx
-        particles.arrays["cell_z"] = sorted_cell // self.grid.ncx
-        particles.pos_sorted[:] = particles.pos
-        self.cell_start = self.grid.cell_start(sorted_cell)
-        self.nb_start, self.nb_index = self.neighbours.build(
-            particles.pos, particles.cell_x, particles.cell_z, self.cell_start,
-            self.grid.ncx, self.grid.ncz, self.grid.cell)
+        self.cell_start, self.nb_start, self.nb_index = index_sorted(
+            self.grid, self.neighbours, particles, sorted_cell)
 
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
