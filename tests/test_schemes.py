@@ -8,9 +8,11 @@ dam break for the OPS surface projection; SPHERIC Test 10 at its own dp = 0.004 
 compare time averages over the second half of the run, after the start-up transient
 (the lattice settling into the gaps left along the curved wall).
 
-Budget (one core, unloaded machine): ~3 min for the circular-tank variants, seconds for
-the dam break, 3-6 min for SPHERIC Test 10 (numba's default threads). The numbers quoted
-in the comments were measured with parsph 0.1.0 at the settings used here.
+Budget, measured on the 2-core development machine (otherwise idle): the six
+circular-tank runs 24-30 s each on one thread (2 min 45 s for tests 1-4), the dam break
+2 s, SPHERIC Test 10 3 min 32 s on numba's default threads (2; 4 min 55 s on one).
+The numbers quoted in the comments were measured with parsph 0.1.0 (commit 0f71495 plus
+the working-tree changes of 2026-12-14) at the settings used here.
 """
 from __future__ import annotations
 
@@ -217,7 +219,7 @@ def test_vcs_removes_kernel_density_drift(circular):
     assert np.abs(kd_vcs - 1.0).max() < 2e-3
     assert np.abs(kd_base - 1.0).min() > 1e-2
     # and the volume sum m/rho is the same to 0.1 % in both: VCS moves particles, it does
-    # not change the (continuity) density (measured 0.99995 and 1.00000 of V(0))
+    # not change the (continuity) density (measured 0.99995 of V(0) for δR-SPH)
     for ds in (base, vcs):
         assert second_half(ds, "volume")[-1] / ds.volume.values[0] == pytest.approx(1, abs=1e-3)
 
