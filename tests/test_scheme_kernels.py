@@ -367,10 +367,11 @@ def lattice_posdiv_half():
 
 def test_vem_divergence_and_pressure_of_linear_field(linear_flow):
     # <div u>^F_i = -sum_j V_j u_ij . grad W_ij with u_ij = (a x_ij, b z_ij) is, on the
-    # square lattice, (a + b) times (1/2)<div r>_lattice = 0.99905 (the lattice quadrature
-    # error of §8.2's 1.998): so 1e-10 against that exact lattice sum, and 1.5e-3 against
-    # the continuum a + b. (The brief's "1e-6 relative to a + b" is below the lattice
-    # quadrature error of the kernel and cannot hold on any lattice at h = 2 dp.)
+    # square lattice, (a + b) times (1/2)<div r>_lattice = 0.99920 (the lattice
+    # quadrature error; §8.2 quotes <div r> = 1.998): so 1e-10 against that exact lattice
+    # sum (measured: equal to 12 digits), and 1.5e-3 against the continuum a + b
+    # (measured 8.0e-4). The brief's "1e-6 relative to a + b" is below the quadrature
+    # error of the kernel on the square lattice at h = 2 dp and cannot hold.
     case, s, a, b = linear_flow
     p = s.p
     s.scheme_preinteraction(s.dt)
