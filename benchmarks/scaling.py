@@ -12,7 +12,6 @@ efficiency against 1 rank.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import subprocess
 import sys

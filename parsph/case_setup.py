@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from . import geometry
-from .config import Case, CaseError, Derived, resolve_path, tank_x_left
+from .config import Case, CaseError, Derived, resolve_path
 from .kernels import FLUID, WALL
 from .motion import Harmonic, RollTable, TankMotion
 from .neighbors import CellGrid
@@ -43,7 +43,7 @@ def tank_geometry(case: Case):
     tk, fl, dp = case.tank, case.fluid, case.particles.dp
     try:
         if tk.shape == "rectangular":
-            xl = tank_x_left(case)
+            xl = case.tank.x_left
             walls, normals = geometry.rectangular_tank_walls(
                 xl, xl + tk.length, 0.0, tk.height, dp, tk.wall_layers, tk.closed_top)
             x_right = xl + (fl.column_width if fl.fill == "column" else tk.length)
@@ -82,7 +82,7 @@ def build_particles(case: Case, d: Derived) -> ParticleSet:
     rho[nf:] = ph.rho0
     vel = np.zeros((n, 2))
     if case.fluid.initial_velocity == "standing_wave":
-        xl = tank_x_left(case)
+        xl = case.tank.x_left
         local = fluid - np.array([xl, 0.0])
         vel[:nf] = geometry.standing_wave_velocity(local, case.tank.length, case.fluid.depth,
                                                    case.fluid.wave_epsilon, d.g_abs)

@@ -13,7 +13,6 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 
 class CaseError(ValueError):
@@ -472,10 +471,6 @@ def derive(case: Case) -> Derived:
 def motion_is_moving(case: Case) -> bool:
     m = case.motion
     return bool(m.roll_table.file) or any(s.amplitude != 0 for s in (m.roll, m.sway, m.heave))
-
-
-def tank_x_left(case: Case) -> float:
-    return case.tank.x_left
 
 
 def resolve_path(case: Case, name: str) -> Path:

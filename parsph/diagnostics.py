@@ -28,7 +28,7 @@ def timeseries_variables(case):
 class Diagnostics:
     def __init__(self, solver):
         self.s = solver
-        case, d = solver.case, solver.d
+        case = solver.case
         self.probe_points = np.array([[p.x, p.z] for p in case.probes]).reshape(-1, 2)
         tk = case.tank
         z_lo = tank_bottom(case)

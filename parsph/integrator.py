@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from .config import Case, Derived
-from .kernels import FLUID, LOST, WALL
+from .kernels import FLUID, WALL
 from .kernels.eos import root_series, tait_pressure
 from .kernels.fluid import dummy_wall_pressure, fluid_interaction
 from .kernels.integration import corrector_update, predictor_update

@@ -6,8 +6,6 @@ import math
 import time as wallclock
 from pathlib import Path
 
-import numpy as np
-
 from . import __version__
 from .case_setup import build_grid, build_motion, build_particles
 from .config import Case, case_to_dict, derive, to_toml
