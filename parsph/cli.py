@@ -1,4 +1,4 @@
-"""Command line: parsph run | info | diff."""
+"""Command line: parsph run | restart | status | info | diff."""
 from __future__ import annotations
 
 import argparse
@@ -20,6 +20,16 @@ def _parser():
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a case-file key (repeatable)")
     r.add_argument("--t-end", type=float, help="simulated end time [s] (overrides time.t_end)")
+    rs = sub.add_parser("restart", help="continue a run from its newest intact checkpoint "
+                        "(any rank count)")
+    rs.add_argument("out", help="output directory of the run")
+    rs.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="change a key that may change on restart: time.t_end, "
+                    "time.max_steps, time.wall_budget, output.*, checkpoint.* (repeatable)")
+    rs.add_argument("--t-end", type=float, help="new simulated end time [s]")
+    st = sub.add_parser("status", help="how far a run got; exit 0 if it reached its end, "
+                        "1 if it can be continued with `parsph restart`")
+    st.add_argument("out")
     i = sub.add_parser("info", help="print the resolved case, derived constants, counts")
     i.add_argument("case")
     i.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
@@ -64,6 +74,22 @@ def cmd_run(args):
     return 0
 
 
+def cmd_restart(args):
+    from .simulation import Run
+    overrides = list(args.set)
+    if args.t_end is not None:
+        overrides.append(f"time.t_end={args.t_end!r}")
+    Run.restart(args.out, overrides).run()
+    return 0
+
+
+def cmd_status(args):
+    from .simulation import run_status
+    finished, line = run_status(args.out)
+    print(line)
+    return 0 if finished else 1
+
+
 def cmd_diff(args):
     from .io.state import diff_states, format_diff
     diffs = diff_states(args.a, args.b)
@@ -82,7 +108,8 @@ def main(argv=None):
     # report once, exit with the same code everywhere
     say = print if world()[0] == 0 else (lambda *a, **k: None)
     try:
-        return {"run": cmd_run, "info": cmd_info, "diff": cmd_diff}[args.command](args)
+        return {"run": cmd_run, "restart": cmd_restart, "status": cmd_status, "info": cmd_info,
+                "diff": cmd_diff}[args.command](args)
     except (CaseError, StateFileError) as e:
         say(f"parsph: error: {e}", file=sys.stderr)
         return 2

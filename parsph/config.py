@@ -43,6 +43,9 @@ class TimeSection:
     dt_min_coef: float = _key(0.05, "-", "Smallest allowed dt as a fraction of h/c0; a smaller "
                               "CFL dt is raised to it and counted.", positive=True)
     max_steps: int = _key(0, "-", "Stop after this many steps (0 = no limit).", minimum=0)
+    wall_budget: float = _key(0.0, "s (wall)", "Wall-clock budget of this job: once a step "
+                              "ends past it, the run writes a checkpoint and exits 0, to be "
+                              "continued with `parsph restart` (0 = no budget).", minimum=0.0)
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,18 @@ class OutputSection:
                                minimum=0.0)
     progress_every: float = _key(5.0, "s (wall)", "Wall-clock interval of the progress line.",
                                  positive=True)
+
+
+@dataclass(frozen=True)
+class CheckpointSection:
+    every_sim_time: float = _key(0.0, "s", "Checkpoint at t = k * every_sim_time (0 = off).",
+                                 minimum=0.0)
+    every_wall_time: float = _key(0.0, "s (wall)", "Checkpoint when this much wall time has "
+                                  "passed since the last one (0 = off).", minimum=0.0)
+    at_end: bool = _key(True, "-", "Checkpoint at the end of the run (t_end or max_steps), so "
+                        "it can be extended with `parsph restart OUT --t-end T`.")
+    keep: int = _key(3, "-", "Keep the newest `keep` checkpoints in OUT/checkpoints/; older "
+                     "ones are deleted.", minimum=1)
 
 
 @dataclass(frozen=True)
@@ -202,6 +217,7 @@ class Case:
     case: CaseSection = field(default_factory=CaseSection)
     time: TimeSection = field(default_factory=TimeSection)
     output: OutputSection = field(default_factory=OutputSection)
+    checkpoint: CheckpointSection = field(default_factory=CheckpointSection)
     physics: PhysicsSection = field(default_factory=PhysicsSection)
     particles: ParticlesSection = field(default_factory=ParticlesSection)
     scheme: SchemeSection = field(default_factory=SchemeSection)
@@ -528,6 +544,12 @@ def case_reference_markdown() -> str:
         out.extend([f"## `[{title}]`", ""])
         doc = {"case": "Identification.", "time": "Time integration and stop conditions.",
                "output": "What is written, how often.",
+               "checkpoint": "Restart files OUT/checkpoints/ckpt_<step>.h5 (parallel HDF5). "
+                             "A run also checkpoints and exits 0 on SIGTERM or SIGUSR1 and "
+                             "when `time.wall_budget` is used up. On `parsph restart` only "
+                             "the keys of `[output]`, `[checkpoint]`, `time.t_end`, "
+                             "`time.max_steps`, `time.wall_budget` and "
+                             "`case.description` may change.",
                "physics": "Liquid properties, gravity, EOS.",
                "particles": "Resolution.", "scheme": "The numerical scheme (δR-SPH).",
                "tank": "Tank geometry, in the tank frame (x right, z up, bottom at z = 0).",

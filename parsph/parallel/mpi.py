@@ -13,6 +13,7 @@ This module is the only one that imports mpi4py.
 """
 from __future__ import annotations
 
+import h5py
 import numpy as np
 from mpi4py import MPI
 
@@ -42,10 +43,9 @@ class MPIDomain:
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         self.size = self.comm.size
-        if grid.ncx < self.size:
-            raise ValueError(f"{self.size} ranks but only {grid.ncx} cell columns: use at "
-                             f"most {grid.ncx} ranks")
-        self.grid = grid
+        self.grid = None
+        if grid is not None:
+            self.set_grid(grid)
         self.threshold = rebalance_threshold
         self.cuts = None
         self.owned_mask = None
@@ -55,6 +55,15 @@ class MPIDomain:
         self.last_imbalance = 1.0
         self._send = {}
         self._recv = {}
+        self._distributed_start = False
+
+    def set_grid(self, grid: CellGrid):
+        """The global cell grid (a domain made without one can only do reductions and
+        collective I/O, e.g. to read a checkpoint before the case is known)."""
+        if grid.ncx < self.size:
+            raise ValueError(f"{self.size} ranks but only {grid.ncx} cell columns: use at "
+                             f"most {grid.ncx} ranks")
+        self.grid = grid
 
     # ---- reductions ------------------------------------------------------------------
 
@@ -73,6 +82,28 @@ class MPIDomain:
 
     def allgather(self, value):
         return self.comm.allgather(value)
+
+    def bcast(self, value):
+        """Rank 0's `value` on every rank."""
+        return self.comm.bcast(value, root=0)
+
+    def barrier(self):
+        self.comm.Barrier()
+
+    def row_offset(self, n):
+        """Sum of `n` over the lower ranks: this rank's first row in a shared file."""
+        offset = self.comm.exscan(int(n), op=MPI.SUM)
+        return 0 if self.rank == 0 else int(offset)
+
+    def open_h5(self, path, mode):
+        """An HDF5 file opened by every rank together (h5py's 'mpio' driver)."""
+        return h5py.File(path, mode, driver="mpio", comm=self.comm)
+
+    def start_distributed(self):
+        """The particles of the first sort are spread over the ranks in any way (a
+        restart reads its share of a checkpoint's rows): cut the slabs from the global
+        column counts and migrate, instead of cutting identical copies."""
+        self._distributed_start = True
 
     def owned(self, particles):
         return self.owned_mask
@@ -110,7 +141,11 @@ class MPIDomain:
         """Migrate owned particles to the rank of their column (re-cutting the slabs when
         the imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list."""
-        if self.cuts is None:
+        if self.cuts is None and self._distributed_start:
+            counts = np.bincount(self._columns(particles), minlength=self.grid.ncx)
+            self.cuts = balanced_cuts(self.allsum(counts.astype(np.int64)), self.size)
+            self.owned_mask = np.ones(particles.n, dtype=bool)
+        elif self.cuts is None:
             self.scatter_initial(particles)
         keep = self.owned_mask & (particles.kind != LOST)
         if not keep.all():

@@ -1,6 +1,7 @@
 """The Domain interface, one rank: sorting, halo refresh (nothing to do) and reductions."""
 from __future__ import annotations
 
+import h5py
 import numpy as np
 
 from ..kernels import LOST
@@ -13,10 +14,13 @@ class SerialDomain:
     n_rebalances = 0
     n_migrated = 0
 
-    def __init__(self, grid: CellGrid):
+    def __init__(self, grid: CellGrid | None):
         self.grid = grid
         self.cell_start = None
         self.neighbours = NeighbourListBuilder()
+
+    def set_grid(self, grid: CellGrid):
+        self.grid = grid
 
     def sort(self, particles, carry=None):
         """Drop LOST particles, order the rest by (cell, gid), rebuild the cell ranges and the
@@ -44,6 +48,21 @@ class SerialDomain:
 
     def allgather(self, value):
         return [value]
+
+    def bcast(self, value):
+        return value
+
+    def barrier(self):
+        pass
+
+    def row_offset(self, n):
+        return 0
+
+    def open_h5(self, path, mode):
+        return h5py.File(path, mode)
+
+    def start_distributed(self):
+        """Nothing to distribute on one rank."""
 
     def owned(self, particles):
         """The particles this rank owns (an index usable on every field)."""

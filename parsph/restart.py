@@ -1,0 +1,103 @@
+"""What a restart needs besides the particle rows: stop requests (signals, wall budget),
+the choice of checkpoint, and the rule for which case keys may change.
+
+A checkpoint is written at the end of a step, after that step's outputs and before any
+end-of-run extras (final row, final snapshot), so a run continued from it writes exactly
+the rows and snapshots the uninterrupted run would have written.
+"""
+from __future__ import annotations
+
+import signal
+import tomllib
+
+from .config import Case, CaseError, apply_overrides, case_from_dict, case_to_dict
+from .io.checkpoint import list_checkpoints, read_checkpoint
+from .io.state import StateFileError
+
+#: Case keys a restart may change: what and when to write, and when to stop.
+RESTARTABLE_SECTIONS = ("output", "checkpoint")
+RESTARTABLE_KEYS = ("time.t_end", "time.max_steps", "time.wall_budget", "case.description")
+
+#: Stop requests, in increasing priority (the code is reduced with max over the ranks).
+STOP_NONE, STOP_WALL_BUDGET, STOP_SIGUSR1, STOP_SIGTERM = 0, 1, 2, 3
+STOP_NAMES = {STOP_WALL_BUDGET: "the wall-clock budget (time.wall_budget)",
+              STOP_SIGUSR1: "SIGUSR1", STOP_SIGTERM: "SIGTERM"}
+
+
+class StopSignals:
+    """While active, SIGTERM and SIGUSR1 only record that a stop was asked for; the run
+    ends its step, checkpoints and exits 0 (Slurm sends them before a time limit)."""
+
+    _codes = {signal.SIGTERM: STOP_SIGTERM, signal.SIGUSR1: STOP_SIGUSR1}
+
+    def __init__(self):
+        self.requested = STOP_NONE
+        self._previous = {}
+
+    def _handler(self, signum, frame):
+        self.requested = max(self.requested, self._codes[signum])
+
+    def __enter__(self):
+        for sig in self._codes:
+            try:
+                self._previous[sig] = signal.signal(sig, self._handler)
+            except ValueError:          # not the main thread: leave signals alone
+                pass
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._previous.items():
+            signal.signal(sig, old)
+        self._previous.clear()
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def _restartable(key):
+    return key in RESTARTABLE_KEYS or key.split(".")[0] in RESTARTABLE_SECTIONS
+
+
+def check_restart_changes(old: Case, new: Case):
+    """CaseError naming the first key that a restart may not change but does."""
+    a, b = _flatten(case_to_dict(old)), _flatten(case_to_dict(new))
+    for key in sorted(set(a) | set(b)):
+        if a.get(key) != b.get(key) and not _restartable(key):
+            raise CaseError(f"{key}: cannot change on restart (checkpoint has "
+                            f"{a.get(key)!r}, now {b.get(key)!r}); only time.t_end, "
+                            f"time.max_steps, time.wall_budget and the [output] and "
+                            f"[checkpoint] keys may")
+
+
+def case_from_checkpoint(attrs, overrides, source_dir) -> tuple[Case, Case]:
+    """(the case stored in the checkpoint, that case with `overrides` applied)."""
+    raw = tomllib.loads(attrs["case_toml"])
+    old = case_from_dict(raw, source_dir)
+    new = case_from_dict(apply_overrides(raw, overrides), source_dir)
+    check_restart_changes(old, new)
+    return old, new
+
+
+def newest_valid_checkpoint(out_dir, domain, warn):
+    """(path, local rows, attrs) of the newest checkpoint that reads back intact; damaged
+    or incomplete ones are skipped with `warn(message)`. StateFileError if none."""
+    found = list_checkpoints(out_dir)
+    if not found:
+        raise StateFileError(f"{out_dir}: no checkpoints in {out_dir}/checkpoints "
+                             f"(was the run started with checkpoints?)")
+    for _, path in found:
+        try:
+            fields, attrs = read_checkpoint(path, domain)
+        except StateFileError as e:
+            warn(f"warning: skipping checkpoint {path}: {e}")
+            continue
+        return path, fields, attrs
+    raise StateFileError(f"{out_dir}: none of the {len(found)} checkpoints is readable")
