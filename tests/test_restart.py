@@ -1,0 +1,259 @@
+"""Checkpoints and restart (design.md property 3): a run interrupted and continued from a
+checkpoint, on the same or another rank count, is the run that was never interrupted.
+
+Case: runs/demo.toml (SPHERIC Test 10 at dp = 7.5 mm, 1440 fluid + 1568 wall particles)
+with every scheme on, so every persistent field (psi, p_VCS, p_VEM-II) is in play.
+"""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+from mpitools import (ALL_ON, RUNS, assert_identical, assert_timeseries_match, mpi_env,
+                      parsph_command, run_parsph, sets)
+
+from parsph.analysis import open_run
+from parsph.config import load_case
+from parsph.io.checkpoint import field_checksum, list_checkpoints, read_checkpoint
+from parsph.parallel import SerialDomain
+from parsph.simulation import Run
+
+DEMO = RUNS / "demo.toml"
+OUTPUTS = ["output.timeseries_every=0.002", "output.fields_every=0.01",
+           "output.progress_every=1e9"]
+N_STEPS = 240
+
+
+def serial_env():
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"):
+        env.pop(k, None)
+    return env
+
+
+def parsph(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "parsph.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, env=serial_env())
+
+
+def assert_no_duplicate_times(out):
+    t = open_run(out).time.values
+    assert np.all(np.diff(t) > 0), "time series has duplicated or unordered times"
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    """The reference: N_STEPS steps in one go, one rank."""
+    out = tmp_path_factory.mktemp("full") / "out"
+    case = load_case(DEMO, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS}"])
+    Run(case, out, echo=False).run()
+    return out
+
+
+def test_exact_restart_one_rank(uninterrupted, tmp_path):
+    out = tmp_path / "out"
+    case = load_case(DEMO, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])
+    Run(case, out, echo=False).run()
+    Run.restart(out, [f"time.max_steps={N_STEPS}"], echo=False).run()
+    assert_identical(uninterrupted, out)
+    a, b = open_run(uninterrupted), open_run(out)
+    assert a.sizes == b.sizes
+    for v in a.data_vars:     # same rank count: the time series are equal bit for bit
+        assert np.array_equal(a[v].values, b[v].values, equal_nan=True), v
+    assert np.array_equal(a.time.values, b.time.values)
+    assert_no_duplicate_times(out)
+    assert (uninterrupted / "fields" / "index.json").read_text() == \
+        (out / "fields" / "index.json").read_text()
+    log = (out / "log.txt").read_text()
+    assert f"restart from {out}/checkpoints/ckpt_{N_STEPS // 2:09d}.h5" in log
+
+
+def test_exact_restart_two_to_three_ranks(uninterrupted, tmp_path):
+    out = tmp_path / "out"
+    subprocess.run(parsph_command(2, "run", DEMO, "-o", out, *sets(
+        ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])), check=True,
+        capture_output=True, timeout=300, env=mpi_env())
+    with h5py.File(out / "checkpoints" / f"ckpt_{N_STEPS // 2:09d}.h5") as f:
+        assert int(f.attrs["ranks"]) == 2
+    run_parsph(3, DEMO, out, [f"time.max_steps={N_STEPS}"], command="restart")
+    assert_identical(uninterrupted, out)
+    assert_timeseries_match(uninterrupted, out)
+    assert_no_duplicate_times(out)
+
+
+def test_collective_checkpoint_on_2_and_4_ranks(uninterrupted, tmp_path):
+    assert h5py.get_config().mpi, "h5py is not built against parallel HDF5"
+    ref = uninterrupted / "checkpoints" / f"ckpt_{N_STEPS:09d}.h5"
+    ref_rows, _ = read_checkpoint(ref, SerialDomain(None))
+    order = np.argsort(ref_rows["gid"])
+    for n in (2, 4):
+        out = tmp_path / f"n{n}"
+        run_parsph(n, DEMO, out, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS}"])
+        path = out / "checkpoints" / f"ckpt_{N_STEPS:09d}.h5"
+        with h5py.File(path) as f:
+            assert int(f.attrs["ranks"]) == n
+        rows, _ = read_checkpoint(path, SerialDomain(None))
+        o = np.argsort(rows["gid"])
+        for name in ref_rows:     # the same particles, whatever rank wrote which row
+            assert np.array_equal(rows[name][o], ref_rows[name][order]), name
+
+
+def test_checksum_is_additive_over_any_split():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(1001, 2))
+    whole = field_checksum(a, 0)
+    for cut in (1, 500, 1000):
+        parts = (field_checksum(a[:cut], 0) + field_checksum(a[cut:], cut)) % 2**64
+        assert parts == whole
+    b = a.copy()
+    b[700, 1] = np.nextafter(b[700, 1], 1.0)      # one bit
+    assert field_checksum(b, 0) != whole
+    assert field_checksum(a[::-1].copy(), 0) != whole   # row order matters
+
+
+@pytest.fixture
+def three_checkpoints(tmp_path):
+    out = tmp_path / "out"
+    case = load_case(DEMO, OUTPUTS + ["time.max_steps=150", "checkpoint.every_sim_time=0.005"])
+    Run(case, out, echo=False).run()
+    found = list_checkpoints(out)
+    assert len(found) == 3     # checkpoint.keep = 3
+    return out, found
+
+
+def test_truncated_checkpoint_falls_back_to_previous(three_checkpoints):
+    out, found = three_checkpoints
+    newest, previous = found[0][1], found[1][1]
+    size = os.path.getsize(newest)
+    with open(newest, "r+b") as f:
+        f.truncate(size // 2)
+    res = parsph("restart", out, "--set", "time.max_steps=160")
+    assert res.returncode == 0, res.stderr
+    assert f"skipping checkpoint {newest}" in res.stdout
+    log = (out / "log.txt").read_text()
+    assert f"restart from {previous}" in log and f"skipping checkpoint {newest}" in log
+
+
+def test_corrupted_checkpoint_fails_its_checksum(three_checkpoints):
+    out, found = three_checkpoints
+    newest = found[0][1]
+    with h5py.File(newest) as f:
+        offset = f["particles/vel"].id.get_offset()
+    with open(newest, "r+b") as f:      # flip bits inside the velocity data
+        f.seek(offset + 800)
+        byte = f.read(1)
+        f.seek(offset + 800)
+        f.write(bytes([byte[0] ^ 0x10]))
+    with pytest.raises(Exception, match="checksum mismatch in field.*vel"):
+        read_checkpoint(newest, SerialDomain(None))
+    res = parsph("restart", out, "--set", "time.max_steps=160")
+    assert res.returncode == 0 and f"skipping checkpoint {newest}" in res.stdout
+
+
+def test_half_written_checkpoint_is_ignored(three_checkpoints):
+    out, found = three_checkpoints
+    tmp = out / "checkpoints" / "ckpt_000000999.h5.tmp"    # what a kill -9 leaves
+    tmp.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\0" * 100)
+    res = parsph("restart", out, "--set", "time.max_steps=160")
+    assert res.returncode == 0, res.stderr
+    assert f"restart from {found[0][1]}" in (out / "log.txt").read_text()
+    assert not tmp.exists()       # cleaned up with the old checkpoints
+
+
+def test_restart_refuses_physics_changes(three_checkpoints):
+    out, _ = three_checkpoints
+    res = parsph("restart", out, "--set", "physics.alpha=0.02")
+    assert res.returncode == 2
+    err = res.stderr.strip()
+    assert len(err.splitlines()) == 1 and "physics.alpha: cannot change on restart" in err
+    res = parsph("restart", out, "--set", "particles.dp=0.005")
+    assert res.returncode == 2 and "particles.dp" in res.stderr
+    res = parsph("restart", out / "nothing-here")
+    assert res.returncode == 2 and "no checkpoints" in res.stderr
+
+
+def wait_for(path, text, timeout=120):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if path.exists() and text in path.read_text():
+            return
+        time.sleep(0.2)
+    raise AssertionError(f"{text!r} did not appear in {path} within {timeout} s")
+
+
+def test_sigterm_checkpoints_and_exits_zero(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
+                             str(out), "--set", "output.progress_every=0.5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=serial_env())
+    try:
+        wait_for(out / "log.txt", "ETA")     # stepping
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    log = (out / "log.txt").read_text()
+    assert "stopped on SIGTERM" in log and "parsph restart" in log
+    (step, path), = list_checkpoints(out)
+    rows, attrs = read_checkpoint(path, SerialDomain(None))
+    assert attrs["step"] == step > 0 and len(rows["gid"]) == 3008
+    assert not (out / "final.h5").exists()
+    status = parsph("status", out)
+    assert status.returncode == 1 and "unfinished" in status.stdout
+    res = parsph("restart", out, "--set", f"time.max_steps={step + 20}")
+    assert res.returncode == 0, res.stderr
+    assert parsph("status", out).returncode == 0
+    assert_no_duplicate_times(out)
+
+
+def mpirun_and_signal(out, sig):
+    proc = subprocess.Popen(parsph_command(2, "run", DEMO, "-o", out, "--set",
+                                           "output.progress_every=0.5"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=mpi_env())
+    try:
+        wait_for(out / "log.txt", "ETA")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    return proc.returncode, err
+
+
+def test_sigusr1_to_mpirun_checkpoints_and_exits_zero(tmp_path):
+    # Open MPI's mpirun forwards SIGUSR1 to the ranks (what Slurm's --signal=USR1 does for
+    # srun tasks): every rank stops after the same step, checkpoints, exits 0.
+    out = tmp_path / "out"
+    code, err = mpirun_and_signal(out, signal.SIGUSR1)
+    assert code == 0, err
+    assert "stopped on SIGUSR1" in (out / "log.txt").read_text()
+    (_, path), = list_checkpoints(out)
+    with h5py.File(path) as f:
+        assert int(f.attrs["ranks"]) == 2 and int(f.attrs["complete"]) == 1
+
+
+def test_sigterm_to_mpirun_leaves_a_valid_checkpoint(tmp_path):
+    # SIGTERM to mpirun itself: Open MPI 4.1 sends SIGTERM to the ranks and SIGKILL 1 s
+    # later (odls_base_sigkill_timeout); the ranks checkpoint within that second and exit
+    # 0, but mpirun reports its own kill with exit code 1 whatever the ranks returned.
+    out = tmp_path / "out"
+    mpirun_and_signal(out, signal.SIGTERM)
+    assert "stopped on SIGTERM" in (out / "log.txt").read_text()
+    (_, path), = list_checkpoints(out)
+    rows, _ = read_checkpoint(path, SerialDomain(None))
+    assert len(rows["gid"]) == 3008
+
+
+def test_wall_budget_stops_cleanly(tmp_path):
+    out = tmp_path / "out"
+    res = parsph("run", DEMO, "-o", out, "--set", "time.wall_budget=2.0")
+    assert res.returncode == 0, res.stderr
+    assert "stopped on the wall-clock budget" in (out / "log.txt").read_text()
+    assert len(list_checkpoints(out)) == 1
+    assert parsph("status", out).returncode == 1
