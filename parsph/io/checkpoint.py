@@ -26,6 +26,7 @@ import os
 import re
 
 import h5py
+import numba
 import numpy as np
 
 from .state import StateFileError, _check_format, _fsync_dir, _fsync_path, decode_attrs, encode_attrs
@@ -60,22 +61,33 @@ def list_checkpoints(out_dir):
 def _words(a: np.ndarray) -> np.ndarray:
     """The rows of `a` as 8-byte words, shape (rows, words per row)."""
     a = np.ascontiguousarray(a)
+    if len(a) == 0:
+        return np.zeros((0, 1), dtype=np.uint64)
     if a.dtype.itemsize < 8:
         a = a.astype(np.int64)
     return a.reshape(len(a), -1).view(np.uint64)
 
 
+@numba.njit(cache=True)
+def _mix_sum(words, first_word):
+    """sum over k of splitmix64(words[k] xor golden * (first_word + k)) mod 2^64."""
+    total = np.uint64(0)
+    golden = np.uint64(0x9E3779B97F4A7C15)
+    for k in range(words.size):
+        z = words[k] ^ (golden * np.uint64(first_word + k))
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        total += z ^ (z >> np.uint64(31))
+    return total
+
+
 def field_checksum(a: np.ndarray, first_row: int) -> int:
-    """The checksum contribution of rows [first_row, first_row + len(a)) of a field.
-    splitmix64 finaliser of (word xor golden * global word index), summed mod 2^64."""
+    """The checksum contribution of rows [first_row, first_row + len(a)) of a field:
+    the splitmix64 finaliser of (word xor golden * global word index), summed mod 2^64,
+    so that contributions of any split of the rows add up to the whole."""
     w = _words(a)
-    per_row = w.shape[1] if w.ndim == 2 else 1
-    k = (np.arange(w.size, dtype=np.uint64) + np.uint64(first_row * per_row))
-    z = w.ravel() ^ (k * np.uint64(0x9E3779B97F4A7C15))
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-    z = z ^ (z >> np.uint64(31))
-    return int(z.sum(dtype=np.uint64))
+    per_row = w.shape[1] if len(a) else 1
+    return int(_mix_sum(w.ravel(), first_row * per_row))
 
 
 def _global_checksums(domain, fields, first_row):
