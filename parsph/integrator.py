@@ -4,7 +4,8 @@
     predictor:  walls at t^n       -> dummy-wall BC -> fluid interaction -> half-step update
                 walls at t^n+dt/2  -> (re-sort only if a particle moved past the skin)
     corrector:  dummy-wall BC -> fluid interaction -> full-step update
-    walls at t^{n+1} -> sort -> preinteraction for the next step -> dt^{n+1}
+    walls at t^{n+1} -> sort (only when a particle moved past half the skin since the
+                last sort, or was lost; else refresh the halo) -> preinteraction -> dt^{n+1}
 
 Unlike DualSPHysics+ the first step already uses the CFL dt (an interaction at t = 0
 gives it), and the walls sit at x_w(t) = T(t) x_w(0) with their exact velocity and
@@ -38,7 +39,7 @@ class RunStopped(RuntimeError):
 
 class Solver:
     def __init__(self, case: Case, derived: Derived, particles, motion, domain,
-                 time=0.0, step=0, dt=None, rhoref=None, n_lost=0):
+                 time=0.0, step=0, dt=None, rhoref=None, n_lost=0, resumed=False):
         self.case, self.d, self.p, self.motion, self.domain = case, derived, particles, motion, domain
         self.grid = domain.grid
         self.time = float(time)
@@ -63,8 +64,9 @@ class Solver:
         self.n0 = 0
         lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
         self.box = (lo[0], lo[1], hi[0], hi[1])
+        self.n_sorts = 0
         self.place_walls(self.time)
-        self.sort()
+        self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
         self.preinteraction()
         self.rhoref = float(rhoref) if rhoref is not None else self.initial_rhoref()
         self.n_fluid_initial = int(domain.allsum(int((self.p.kind == FLUID).sum()))) + self.n_lost
@@ -89,8 +91,20 @@ class Solver:
             p.pos[w] = p.pos_ref[w]
             p.normal[w] = p.normal_ref[w]
 
-    def sort(self, between_steps=False):
-        self.domain.sort(self.p, BETWEEN_STEPS if between_steps else None)
+    def sort(self, between_steps=False, from_sorted_positions=False):
+        self.n_sorts += 1
+        self.domain.sort(self.p, BETWEEN_STEPS if between_steps else None,
+                         from_sorted_positions)
+
+    def moved_past_skin(self):
+        """Has any particle moved more than half the skin since the last sort (a global
+        decision, so every rank count sorts at the same steps)? Until then the neighbour
+        list of the last sort holds every pair closer than 2h."""
+        p = self.p
+        own = self.domain.owned(p)     # halo positions may be stale until refreshed
+        moved = p.pos[own] - p.pos_sorted[own]
+        local = float(np.sqrt((moved * moved).sum(axis=1)).max()) if len(moved) else 0.0
+        return self.domain.allmax(local) > 0.5 * (self.d.cell_size - self.d.support)
 
     def preinteraction(self, include_walls=False):
         """L matrix, normals, categories and the start-of-step diagnostics (§8, §11);
@@ -173,9 +187,8 @@ class Solver:
             visc_max = float(p.viscdt[own][f].max())
         else:
             ace_max = vel_max = visc_max = 0.0
-        ace_max = self.domain.allmax(ace_max)
-        vel_max = self.domain.allmax(vel_max)
-        visc_max = self.domain.allmax(visc_max)
+        ace_max, vel_max, visc_max = self.domain.allmax_each(
+            np.array([ace_max, vel_max, visc_max]))
         dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf
         dt2 = d.h / (max(d.c0, 10.0 * vel_max) + d.h * visc_max)
         dt = self.case.time.cfl * min(dt1, dt2)
@@ -200,9 +213,7 @@ class Solver:
                          p.psi_n, p.acc, p.drho, p.dpsi, self.gx, self.gz, dt)
         self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
-        moved = p.pos - p.pos_sorted
-        local = float(np.sqrt((moved * moved).sum(axis=1)).max()) if p.n else 0.0
-        if self.domain.allmax(local) > 0.5 * (d.cell_size - d.support):
+        if self.moved_past_skin():
             self.sort()
         dt_c = self.stage_interaction()
         if not self.vcs:
@@ -224,19 +235,22 @@ class Solver:
         np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
         self.time = t0 + dt
         self.step_count += 1
-        self.account_lost(lost_reason)
+        n_lost = self.account_lost(lost_reason)
         self.place_walls(self.time)
-        self.sort(between_steps=True)
+        if n_lost or self.moved_past_skin():
+            self.sort(between_steps=True)
+        else:   # the halo copies of what the corrector changed, from their owners
+            self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
 
     def account_lost(self, lost_reason):
         own = self.domain.owned(self.p)
-        counts = np.bincount(lost_reason[own], minlength=5)
-        counts = [int(self.domain.allsum(int(c))) for c in counts]
+        counts = self.domain.allsum(np.bincount(lost_reason[own], minlength=5).astype(np.int64))
+        counts = [int(c) for c in counts]
         n_new = sum(counts[1:])
         if n_new == 0:
-            return
+            return 0
         self.n_lost += n_new
         why = ", ".join(f"{counts[k]} {LOST_REASONS[k]}" for k in range(1, 5) if counts[k])
         self.lost_log.append(f"t = {self.time:.6f} s, step {self.step_count}: removed "
@@ -246,3 +260,4 @@ class Solver:
             raise RunStopped(f"{self.n_lost} of {self.n_fluid_initial} fluid particles lost "
                              f"({100.0 * self.n_lost / self.n_fluid_initial:.2f} %), more than "
                              f"limits.max_lost_fraction = {limit}")
+        return n_new

@@ -112,12 +112,24 @@ class NeighbourListBuilder:
 
     def __init__(self, cap=64):
         self.cap = cap
+        self._rows = np.empty((0, cap), dtype=np.int32)
+        self._index = np.empty(0, dtype=np.int32)
+
+    def _buffer(self, name, shape):
+        """A reused scratch array of at least `shape` (fresh large arrays cost a page
+        fault per 4 KiB on first touch, which is a sizeable part of a sort)."""
+        buf = getattr(self, name)
+        if buf.shape[0] < shape[0] or buf.shape[1:] != shape[1:]:
+            buf = np.empty((int(shape[0] * 1.2) + 16,) + shape[1:], dtype=np.int32)
+            setattr(self, name, buf)
+        return buf[:shape[0]]
 
     def build(self, pos, cell_x, cell_z, cell_start, ncx, ncz, radius):
+        """(start, index); `index` is a view of a buffer that the next build overwrites."""
         n = pos.shape[0]
         counts = np.empty(n, dtype=np.int64)
         while True:
-            rows = np.empty((n, self.cap), dtype=np.int32)
+            rows = self._buffer("_rows", (n, self.cap))
             _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius * radius,
                              self.cap, counts, rows)
             most = int(counts.max()) if n else 0
@@ -126,18 +138,22 @@ class NeighbourListBuilder:
             self.cap = int(most * 1.25) + 8
         start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=start[1:])
-        index = np.empty(start[-1], dtype=np.int32)
+        index = self._buffer("_index", (int(start[-1]),))
         _compact_rows(rows, start, index)
         return start, index
 
 
-def index_sorted(grid, builder, particles, sorted_cell):
+def index_sorted(grid, builder, particles, sorted_cell, from_sorted_positions=False):
     """After particles were put in (cell, gid) order: their cell coordinates, the positions
-    the skin check measures from, the cell ranges and the neighbour list."""
+    the sort was made from (pos_sorted: the current positions, or, when
+    `from_sorted_positions`, the stored ones of an earlier sort being rebuilt), the cell
+    ranges and the neighbour list built from those positions."""
     particles.arrays["cell_x"] = sorted_cell % grid.ncx
     particles.arrays["cell_z"] = sorted_cell // grid.ncx
-    particles.pos_sorted[:] = particles.pos
+    if not from_sorted_positions:
+        particles.pos_sorted[:] = particles.pos
     cell_start = grid.cell_start(sorted_cell)
-    nb_start, nb_index = builder.build(particles.pos, particles.cell_x, particles.cell_z,
-                                       cell_start, grid.ncx, grid.ncz, grid.cell)
+    nb_start, nb_index = builder.build(particles.pos_sorted, particles.cell_x,
+                                       particles.cell_z, cell_start, grid.ncx, grid.ncz,
+                                       grid.cell)
     return cell_start, nb_start, nb_index

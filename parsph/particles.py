@@ -21,6 +21,8 @@ STATE_FIELDS = {
     "normal_ref": (np.float64, (2,)),  # tank-frame wall normal into the liquid (walls)
     "p_vcs": (np.float64, ()),      # VCS pressure, persistent Jacobi iterate [Pa]
     "p_vem2": (np.float64, ()),     # VEM+ secondary pressure p_VEM-II, persistent [Pa]
+    "pos_sorted": (np.float64, (2,)),  # positions at the last sort: the neighbour list and
+                                       # the particle order were built from them [m]
 }
 
 # Between steps only the state and the wall placement carry over to the next step.
@@ -46,7 +48,6 @@ WORK_FIELDS = {
     "ops_dt": (np.float64, ()),
     "cell_x": (np.int64, ()),
     "cell_z": (np.int64, ()),
-    "pos_sorted": (np.float64, (2,)),  # positions when last sorted (skin check)
     "pos_n": (np.float64, (2,)),       # state at t^n, for the corrector
     "vel_n": (np.float64, (2,)),
     "rho_n": (np.float64, ()),
@@ -67,6 +68,7 @@ class ParticleSet:
         n = len(state["gid"])
         for name in ("p_vcs", "p_vem2"):
             state.setdefault(name, np.zeros(n))
+        state.setdefault("pos_sorted", np.array(state["pos"], dtype=np.float64))
         missing = set(STATE_FIELDS) - set(state)
         if missing:
             raise ValueError(f"missing particle fields: {sorted(missing)}")

@@ -97,7 +97,7 @@ def build_solver(case: Case, domain=None, checkpoint=None):
     del particles
     domain.start_distributed()
     s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"], step=a["step"],
-               dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"])
+               dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"], resumed=True)
     s.n_dt_min = int(a["n_dt_min"])
     s.n_fluid_initial = int(a["n_fluid_initial"])
     return s

@@ -70,6 +70,12 @@ class MPIDomain:
     def allmax(self, value):
         return self.comm.allreduce(value, op=MPI.MAX)
 
+    def allmax_each(self, values):
+        """Element-wise maximum over the ranks of a float64 array."""
+        out = np.empty_like(values)
+        self.comm.Allreduce(np.ascontiguousarray(values), out, op=MPI.MAX)
+        return out
+
     def allmin(self, value):
         return self.comm.allreduce(value, op=MPI.MIN)
 
@@ -113,8 +119,9 @@ class MPIDomain:
 
     # ---- decomposition ---------------------------------------------------------------
 
-    def _columns(self, particles):
-        return self.grid.cell_coords(particles.pos)[0]
+    def _columns(self, particles, from_sorted_positions=False):
+        key = particles.pos_sorted if from_sorted_positions else particles.pos
+        return self.grid.cell_coords(key)[0]
 
     def _rank_of_columns(self, cx):
         return np.searchsorted(self.cuts, cx, side="right") - 1
@@ -137,12 +144,13 @@ class MPIDomain:
         incoming = self.comm.alltoall(outgoing)
         return [(r, d) for r, d in enumerate(incoming) if d is not None]
 
-    def sort(self, particles, carry=None):
+    def sort(self, particles, carry=None, from_sorted_positions=False):
         """Migrate owned particles to the rank of their column (re-cutting the slabs when
         the imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list."""
         if self.cuts is None and self._distributed_start:
-            counts = np.bincount(self._columns(particles), minlength=self.grid.ncx)
+            counts = np.bincount(self._columns(particles, from_sorted_positions),
+                                 minlength=self.grid.ncx)
             self.cuts = balanced_cuts(self.allsum(counts.astype(np.int64)), self.size)
             self.owned_mask = np.ones(particles.n, dtype=bool)
         elif self.cuts is None:
@@ -150,7 +158,7 @@ class MPIDomain:
         keep = self.owned_mask & (particles.kind != LOST)
         if not keep.all():
             particles.take(np.flatnonzero(keep), carry)
-        cx = self._columns(particles)
+        cx = self._columns(particles, from_sorted_positions)
         counts = np.bincount(cx, minlength=self.grid.ncx).astype(np.int64)
         global_counts = np.empty_like(counts)
         self.comm.Allreduce(counts, global_counts, op=MPI.SUM)
@@ -173,7 +181,7 @@ class MPIDomain:
             particles.take(np.flatnonzero(~leaving), carry)
             self._append(particles, [d for _, d in received], carry)
             self.n_migrated += self.comm.allreduce(n_leaving, op=MPI.SUM)
-            cx = self._columns(particles)
+            cx = self._columns(particles, from_sorted_positions)
         n_owned = particles.n
         # halo: my first column goes to the left neighbour, my last to the right one
         lo, hi = self.cuts[self.rank], self.cuts[self.rank + 1]
@@ -195,7 +203,8 @@ class MPIDomain:
             offset += k
         send_local = {self.rank - 1: to_left, self.rank + 1: to_right}
         # order owned + halo by (cell, gid)
-        order, sorted_cell = self.grid.sort_order(particles.pos, particles.gid)
+        key = particles.pos_sorted if from_sorted_positions else particles.pos
+        order, sorted_cell = self.grid.sort_order(key, particles.gid)
         particles.take(order, carry)
         origin = origin[order]
         inverse = np.empty_like(order)
@@ -213,7 +222,7 @@ class MPIDomain:
             idx = self._recv[r]
             self._recv[r] = idx[np.argsort(particles.gid[idx], kind="stable")]
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
-            self.grid, self.neighbours, particles, sorted_cell)
+            self.grid, self.neighbours, particles, sorted_cell, from_sorted_positions)
 
     @staticmethod
     def _append(particles, received, carry):

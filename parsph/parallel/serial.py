@@ -22,23 +22,28 @@ class SerialDomain:
     def set_grid(self, grid: CellGrid):
         self.grid = grid
 
-    def sort(self, particles, carry=None):
+    def sort(self, particles, carry=None, from_sorted_positions=False):
         """Drop LOST particles, order the rest by (cell, gid), rebuild the cell ranges and the
         neighbour list (radius = cell size = 2h + skin). `carry`: the fields that must
-        keep their values (default all; between steps, particles.BETWEEN_STEPS)."""
+        keep their values (default all; between steps, particles.BETWEEN_STEPS).
+        `from_sorted_positions`: rebuild the sort made from pos_sorted (a restart)."""
         keep = particles.kind != LOST
         if not keep.all():
             particles.take(np.flatnonzero(keep), carry)
-        order, sorted_cell = self.grid.sort_order(particles.pos, particles.gid)
+        key = particles.pos_sorted if from_sorted_positions else particles.pos
+        order, sorted_cell = self.grid.sort_order(key, particles.gid)
         particles.take(order, carry)
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
-            self.grid, self.neighbours, particles, sorted_cell)
+            self.grid, self.neighbours, particles, sorted_cell, from_sorted_positions)
 
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
 
     def allmax(self, value):
         return value
+
+    def allmax_each(self, values):
+        return values
 
     def allmin(self, value):
         return value
