@@ -7,11 +7,16 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+import h5py
+from xarray.backends import BackendArray
+from xarray.core import indexing
+
+from .io.checkpoint import checkpoint_header, list_checkpoints
 from .io.fields import FIELDS_DIR, read_index
 from .io.state import StateFileError
 from .io.timeseries import _read_timeseries
 
-__all__ = ["open_run", "open_fields", "INTEGER_VARIABLES"]
+__all__ = ["open_run", "open_fields", "open_checkpoints", "INTEGER_VARIABLES"]
 
 #: Diagnostics stored as float64 in timeseries.h5 but integer-valued.
 INTEGER_VARIABLES = ("step", "n_fluid", "n_lost")
@@ -50,3 +55,81 @@ def open_fields(out_dir) -> list[tuple[float, Path]]:
     entries = read_index(d)
     base = Path(d) / FIELDS_DIR
     return sorted(((e["time"], base / e["file"]) for e in entries), key=lambda x: x[0])
+
+
+class _CheckpointField(BackendArray):
+    """One particle field over a run's checkpoints, shape (time, gid, ...), read on access
+    (one HDF5 read per checkpoint touched); rows are put in gid order, and particles
+    missing from a checkpoint (removed earlier) read as NaN (-1 for integer fields)."""
+
+    def __init__(self, paths, rows_of_gid, name, dtype, trailing):
+        self.paths, self.rows_of_gid, self.name = paths, rows_of_gid, name
+        n_gid = len(rows_of_gid[0]) if rows_of_gid else 0
+        self.dtype = np.dtype(np.float64 if dtype.kind == "f" else np.int64)
+        self.shape = (len(paths), n_gid) + tuple(trailing)
+
+    def __getitem__(self, key):
+        return indexing.explicit_indexing_adapter(key, self.shape,
+                                                  indexing.IndexingSupport.BASIC, self._read)
+
+    def _read(self, key):
+        times = range(*key[0].indices(self.shape[0])) if isinstance(key[0], slice) \
+            else [key[0]]
+        out = []
+        for t in times:
+            with h5py.File(self.paths[t], "r") as f:
+                stored = f["particles"][self.name][()]
+            rows = self.rows_of_gid[t]
+            full = np.full((len(rows),) + stored.shape[1:],
+                           np.nan if self.dtype.kind == "f" else -1, dtype=self.dtype)
+            have = rows >= 0
+            full[have] = stored[rows[have]]
+            out.append(full[key[1:]] if len(key) > 1 else full)
+        arr = np.stack(out)
+        return arr if isinstance(key[0], slice) else arr[0]
+
+
+def open_checkpoints(out_dir) -> xr.Dataset:
+    """A run's checkpoints as one :class:`xarray.Dataset`: coordinates ``time`` (one per
+    intact checkpoint, oldest first), ``gid`` (every particle of the oldest checkpoint) and
+    ``xz``; one lazily read variable per particle field, dims (time, gid[, xz]); ``step``
+    along time. Damaged checkpoints are left out."""
+    d = _check_dir(out_dir)
+    entries = []
+    for _, path in reversed(list_checkpoints(d)):
+        try:
+            entries.append((path, checkpoint_header(path)))
+        except StateFileError:
+            continue
+    if not entries:
+        raise StateFileError(f"{d}: no intact checkpoints")
+    gids, layout = [], {}
+    for path, _ in entries:
+        with h5py.File(path, "r") as f:
+            gids.append(f["particles"]["gid"][()])
+            if not layout:
+                layout = {name: (ds.dtype, ds.shape[1:]) for name, ds in f["particles"].items()}
+    gid = np.sort(gids[0])
+    rows_of_gid = []
+    for g in gids:
+        order = np.argsort(g)
+        pos = np.searchsorted(g[order], gid)
+        pos = np.minimum(pos, len(g) - 1)
+        found = g[order][pos] == gid
+        rows_of_gid.append(np.where(found, order[pos], -1))
+    paths = [p for p, _ in entries]
+    variables = {}
+    for name, (dtype, trailing) in layout.items():
+        if name == "gid":
+            continue
+        dims = ("time", "gid") + (("xz",) if trailing == (2,) else
+                                  tuple(f"{name}_{k}" for k in range(len(trailing))))
+        lazy = indexing.LazilyIndexedArray(_CheckpointField(paths, rows_of_gid, name,
+                                                            dtype, trailing))
+        variables[name] = xr.Variable(dims, lazy)
+    time = np.array([a["time"] for _, a in entries])
+    step = np.array([a["step"] for _, a in entries], dtype=np.int64)
+    coords = {"time": ("time", time), "gid": ("gid", gid), "step": ("time", step)}
+    if any(v.dims[-1] == "xz" for v in variables.values()):
+        coords["xz"] = ("xz", ["x", "z"])
+    return xr.Dataset(variables, coords=coords, attrs={"run": d, "label": entries[-1][1].get("label", "")})

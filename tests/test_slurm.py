@@ -1,0 +1,202 @@
+"""The Slurm job scripts (slurm/*.sbatch) against a real Slurm: the single-node one that
+`bash scripts/slurm-up` starts (.ci/run does so before `make test`).
+
+Nothing here is skipped silently: without `sinfo`, or with the node not idle, every test
+FAILS and says how to start Slurm. Set PARSPH_NO_SLURM=1 to skip them on purpose.
+
+The chain test runs slurm/chain.sbatch with a 1-minute time limit and the warning signal
+SIGUSR1 15 s before it. slurmctld checks time limits only every 30 s (on a fixed clock) and
+sends the warning at the first check with at most 15 + 30 s left: the first job gets SIGUSR1
+15-45 s after it starts, and every later job, which starts a second or two after the check
+that stopped its predecessor, at the next check, ~28 s after its start (measured). Each job
+spends ~3.5 s (more under load) starting up, so at most ~41 + ~25 s of stepping fit into two
+jobs. The test first measures the step rate of runs/demo.toml on 2 ranks (1500 steps) and
+gives the chain STEPPING_S = 90 s of steps at that rate (time.max_steps), so it needs at
+least 3 jobs on a machine of any speed (more under load). The result must be the
+uninterrupted run, bit for bit. Idle machine: ~3.5 min.
+"""
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+VENV_BIN = Path(sys.executable).parent
+DEMO = ROOT / "runs" / "demo.toml"
+# the chain's case: runs/demo.toml for STEPPING_S seconds of steps (measured rate),
+# checkpoints every 0.1 s of simulated time
+CHAIN_SETS = ["time.t_end=100.0", "checkpoint.every_sim_time=0.1", "output.progress_every=5"]
+STEPPING_S = 90
+TIME_LIMIT_MIN = 1            # --time=1: the smallest Slurm time limit
+WARN_S = 15                   # --signal=USR1@15
+# the whole chain, polled: ~2 min on an idle machine; the chain takes longer when the
+# machine is busy, as the reference does: allow for that, within limits
+CHAIN_DEADLINE_S = (360, 900)
+
+pytestmark = pytest.mark.skipif(os.environ.get("PARSPH_NO_SLURM") == "1",
+                                reason="PARSPH_NO_SLURM=1: Slurm tests skipped on request")
+
+
+def job_env(**extra):
+    """This venv first on PATH, Open MPI's root/oversubscribe settings, one numba thread;
+    no SBATCH_*/SLURM_* settings leaking in from the caller."""
+    env = {k: v for k, v in os.environ.items()
+           if not (k.startswith("SBATCH_") or k.startswith("SLURM_")) or k == "SLURM_CONF"}
+    env.update(PATH=f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}",
+               OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+    env.update(extra)
+    return env
+
+
+def run(cmd, timeout, **kw):
+    """cmd under `timeout` (Slurm commands can block forever) and a subprocess timeout."""
+    return subprocess.run(["timeout", str(timeout), *map(str, cmd)], capture_output=True,
+                          text=True, timeout=timeout + 15, cwd=ROOT, **kw)
+
+
+def parsph(*args, timeout=120):
+    return run([sys.executable, "-m", "parsph.cli", *args], timeout, env=job_env())
+
+
+@pytest.fixture(scope="module")
+def slurm():
+    how = ("start it with `bash scripts/slurm-up` (as root; .ci/run does), "
+           "or set PARSPH_NO_SLURM=1 to skip the Slurm tests")
+    if shutil.which("sinfo") is None or shutil.which("sbatch") is None:
+        pytest.fail(f"Slurm client commands (sinfo, sbatch) not found: {how}", pytrace=False)
+    state, until = "", time.monotonic() + 30
+    while time.monotonic() < until:     # a previous job may still be completing
+        res = run(["sinfo", "-h", "-n", "localhost", "-o", "%T"], 10)
+        state = res.stdout.strip() or res.stderr.strip() or f"exit {res.returncode}"
+        if res.returncode == 0 and state == "idle":
+            return
+        time.sleep(1)
+    pytest.fail(f"the Slurm node 'localhost' is not idle (sinfo says: {state!r}): {how}",
+                pytrace=False)
+
+
+def test_srun_two_tasks_are_one_mpi_world(slurm):
+    """A plain `srun -n 2` must give one 2-rank world (MpiDefault=pmix), not singletons."""
+    code = ("from mpi4py import MPI; c = MPI.COMM_WORLD; "
+            "print('rank', c.rank, 'size', c.size, flush=True)")
+    res = run(["srun", "-n", "2", "--time=2", "--job-name=parsph-test-srun",
+               sys.executable, "-m", "mpi4py", "-c", code], 120, env=job_env())
+    assert res.returncode == 0, res.stdout + res.stderr
+    lines = sorted(l for l in res.stdout.splitlines() if l.startswith("rank "))
+    assert lines == ["rank 0 size 2", "rank 1 size 2"], res.stdout + res.stderr
+
+
+def read_time(out):
+    with h5py.File(out / "timeseries.h5", "r") as f:
+        return f["time"][:]
+
+
+def mpi_parsph(*args, timeout=600):
+    return run(["mpiexec", "-n", "2", sys.executable, "-m", "mpi4py", "-m", "parsph.cli",
+                *args], timeout, env=job_env())
+
+
+def steps_per_second(tmp_path):
+    """The 2-rank step rate of runs/demo.toml on this machine now (also warms numba's
+    cache, so no chain job spends its first seconds compiling)."""
+    out = tmp_path / "calibrate"
+    res = mpi_parsph("run", DEMO, "-o", out, "--set", "time.max_steps=1500")
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    done = next(l for l in _text(out / "log.txt").splitlines() if l.startswith("done:"))
+    return float(re.search(r"\(([0-9.]+) steps/s", done).group(1))
+
+
+def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path):
+    rate = steps_per_second(tmp_path)
+    sets = CHAIN_SETS + [f"time.max_steps={int(rate * STEPPING_S)}"]
+    t_start = time.monotonic()
+    sources = source_digest()
+    # the reference: the same case in one go, outside Slurm
+    ref = tmp_path / "ref"
+    res = mpi_parsph("run", DEMO, "-o", ref, *[x for s in sets for x in ("--set", s)])
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    with h5py.File(ref / "final.h5") as f:
+        assert int(f.attrs["ranks"]) == 2
+    t_ref = time.monotonic() - t_start
+
+    out = tmp_path / "chain"
+    name = f"parsph-test-chain-{os.getpid()}"
+    env = job_env(CASE=str(DEMO), OUT=str(out), SETS=" ".join(sets),
+                  MAX_RESUBMITS="30", ENV_SCRIPT=str(ROOT / "scripts" / "env.sh"),
+                  SBATCH_TIMELIMIT=str(TIME_LIMIT_MIN), SBATCH_SIGNAL=f"USR1@{WARN_S}",
+                  SBATCH_JOB_NAME=name, SBATCH_OUTPUT=str(tmp_path / "slurm-%j.out"))
+    deadline = min(CHAIN_DEADLINE_S[1], max(CHAIN_DEADLINE_S[0], 120 + 2.5 * t_ref))
+    t_chain = time.monotonic()
+    try:
+        res = run(["sbatch", "--parsable", "--ntasks=2", ROOT / "slurm" / "chain.sbatch"], 60,
+                  env=env)
+        assert res.returncode == 0, res.stdout + res.stderr
+        first = res.stdout.strip().split(";")[0]
+        # the chain is over when no job of that name is queued or running: each job
+        # submits its successor before it ends
+        while True:
+            q = run(["squeue", "-h", "-n", name, "-o", "%i %T"], 30)
+            if q.returncode == 0 and not q.stdout.strip():
+                break
+            assert time.monotonic() - t_chain < deadline, (
+                f"chain (first job {first}) not done after {deadline:.0f} s; queue: "
+                f"{q.stdout}{q.stderr}; chain.log:\n{_text(out / 'chain.log')}")
+            time.sleep(2)
+    finally:
+        run(["scancel", "-n", name], 30)
+    t_chain = time.monotonic() - t_chain
+
+    log = _text(out / "chain.log")
+    job_outputs = {p.name: p.read_text() for p in sorted(tmp_path.glob("slurm-*.out"))}
+    why = "chain.log:\n" + log + "\njob outputs (tails):\n" + "\n".join(
+        f"--- {k}\n{v[-1500:]}" for k, v in job_outputs.items())
+    status = parsph("status", out)
+    assert status.returncode == 0, f"parsph status: {status.stdout}{status.stderr}\n{why}"
+    lines = log.splitlines()
+    counts = [int(m.group(1)) for m in (re.search(r" resubmission (\d+)/", l) for l in lines)
+              if m]
+    assert counts == list(range(len(lines))), why          # one line per job, in order
+    assert len(lines) >= 3 and counts[-1] >= 2, f"fewer than 2 resubmissions\n{why}"
+    assert "chain done" in lines[-1] and "CHAIN STOPPED" not in log, why
+    assert all("unfinished" in l and "resubmitted as job" in l for l in lines[:-1]), why
+    # every job but the last stopped on the real warning signal, not on a time limit
+    stops = re.findall(r"stopped on SIGUSR1 at t = ([0-9.]+) s", "".join(job_outputs.values()))
+    assert len(stops) == len(lines) - 1, why
+
+    diff = parsph("diff", ref / "final.h5", out / "final.h5")
+    if diff.returncode != 0 and source_digest() != sources:
+        pytest.fail("parsph/ was edited while this test ran, so the reference and the chain "
+                    "ran different code: run it again", pytrace=False)
+    assert diff.returncode == 0, f"{diff.stdout}{diff.stderr}\n{why}"
+    t_chain_series, t_ref_series = read_time(out), read_time(ref)
+    assert np.all(np.diff(t_chain_series) > 0), "duplicated or unordered times in the series"
+    assert len(t_chain_series) == len(t_ref_series)
+    assert np.array_equal(t_chain_series, t_ref_series)
+
+    # for the record (pytest -rP shows it): when each job got its signal
+    secs = re.findall(r"srun exit 0 after (\d+) s", log)
+    print(f"{rate:.0f} steps/s; reference {t_ref:.0f} s; chain of {len(lines)} jobs {t_chain:.0f} s; "
+          f"jobs ran {secs} s; stopped on SIGUSR1 at t = {stops}")
+
+
+def source_digest():
+    h = hashlib.sha256()
+    for p in sorted((ROOT / "parsph").rglob("*.py")):
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def _text(path):
+    try:
+        return path.read_text()
+    except OSError as e:
+        return f"({e})"
