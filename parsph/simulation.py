@@ -327,7 +327,7 @@ class Run:
         eta = (t_end - s.time) / sim_rate if sim_rate > 0 else math.inf
         self.log(f"t = {s.time:.4f} / {t_end:g} s  step {s.step_count}  dt {s.dt:.3e} s  "
                  f"{rate:.1f} steps/s  {rate * self.n_total:.3g} particle-steps/s  "
-                 f"imbalance {s.domain.imbalance(s.p):.2f} ({s.domain.n_rebalances} "
+                 f"work imbalance {s.domain.imbalance(s.p):.2f} ({s.domain.n_rebalances} "
                  f"re-cuts)  ETA {format_duration(eta)}")
 
 

@@ -25,7 +25,7 @@ def world():
     return MPI.COMM_WORLD.rank, MPI.COMM_WORLD.size
 
 
-def make_domain(grid=None, rebalance_threshold=1.1):
+def make_domain(grid=None, rebalance_threshold=1.05):
     """The Domain for this process's MPI world (grid None: set it later with set_grid)."""
     rank, size = world()
     if size == 1:

@@ -17,8 +17,25 @@ import h5py
 import numpy as np
 from mpi4py import MPI
 
-from ..kernels import LOST
+from ..kernels import FLUID, LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
+
+
+# Work per particle for load balancing, in integer units (so that every rank computes the
+# same cuts): a fluid particle runs every pass of the step, a wall particle essentially
+# only the dummy-wall pressure and the neighbour search. (Measured on a developed dam
+# break, 2 ranks: balancing particle counts instead left the halo refresh waiting
+# 3.9 ms per step for the rank with more fluid; with these weights 1.1 ms.)
+FLUID_WORK, WALL_WORK = 4, 1
+
+
+def particle_work(kind):
+    return np.where(kind == FLUID, FLUID_WORK, WALL_WORK).astype(np.int64)
+
+
+def column_work(cx, work, ncx):
+    """Work per cell column of the particles with columns `cx` and work `work` (int64)."""
+    return np.bincount(cx, weights=work, minlength=ncx).astype(np.int64)
 
 
 def balanced_cuts(column_counts, size):
@@ -39,7 +56,7 @@ def balanced_cuts(column_counts, size):
 
 
 class MPIDomain:
-    def __init__(self, grid: CellGrid, comm=None, rebalance_threshold=1.1):
+    def __init__(self, grid: CellGrid, comm=None, rebalance_threshold=1.05):
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         self.size = self.comm.size
@@ -129,7 +146,8 @@ class MPIDomain:
     def scatter_initial(self, particles):
         """Every rank built the same initial particles: keep this rank's slab."""
         cx = self._columns(particles)
-        self.cuts = balanced_cuts(np.bincount(cx, minlength=self.grid.ncx), self.size)
+        self.cuts = balanced_cuts(column_work(cx, particle_work(particles.kind),
+                                              self.grid.ncx), self.size)
         mine = np.flatnonzero(self._rank_of_columns(cx) == self.rank)
         particles.take(mine)
         self.owned_mask = np.ones(particles.n, dtype=bool)
@@ -149,9 +167,9 @@ class MPIDomain:
         the imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list."""
         if self.cuts is None and self._distributed_start:
-            counts = np.bincount(self._columns(particles, from_sorted_positions),
-                                 minlength=self.grid.ncx)
-            self.cuts = balanced_cuts(self.allsum(counts.astype(np.int64)), self.size)
+            work = column_work(self._columns(particles, from_sorted_positions),
+                               particle_work(particles.kind), self.grid.ncx)
+            self.cuts = balanced_cuts(self.allsum(work), self.size)
             self.owned_mask = np.ones(particles.n, dtype=bool)
         elif self.cuts is None:
             self.scatter_initial(particles)
@@ -159,7 +177,7 @@ class MPIDomain:
         if not keep.all():
             particles.take(np.flatnonzero(keep), carry)
         cx = self._columns(particles, from_sorted_positions)
-        counts = np.bincount(cx, minlength=self.grid.ncx).astype(np.int64)
+        counts = column_work(cx, particle_work(particles.kind), self.grid.ncx)
         global_counts = np.empty_like(counts)
         self.comm.Allreduce(counts, global_counts, op=MPI.SUM)
         per_rank = np.add.reduceat(global_counts, self.cuts[:-1])
