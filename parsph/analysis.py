@@ -16,7 +16,9 @@ from .io.fields import FIELDS_DIR, read_index
 from .io.state import StateFileError
 from .io.timeseries import _read_timeseries
 
-__all__ = ["open_run", "open_fields", "open_checkpoints", "INTEGER_VARIABLES"]
+__all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
+           "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
+           "INTEGER_VARIABLES"]
 
 #: Diagnostics stored as float64 in timeseries.h5 but integer-valued.
 INTEGER_VARIABLES = ("step", "n_fluid", "n_lost")
@@ -133,3 +135,72 @@ def open_checkpoints(out_dir) -> xr.Dataset:
     if any(v.dims[-1] == "xz" for v in variables.values()):
         coords["xz"] = ("xz", ["x", "z"])
     return xr.Dataset(variables, coords=coords, attrs={"run": d, "label": entries[-1][1].get("label", "")})
+
+
+# ---- quantities the paper's figures compare -------------------------------------------
+
+#: SPHERIC Test 10, Sensor 1: impact times [s] and peak pressures [Pa] of the
+#: representative experimental run (benchmarks.md §1).
+SPHERIC10_IMPACTS = ((2.375, 3680.0), (4.067, 3890.0), (5.672, 2660.0), (7.303, 7150.0))
+
+
+def read_pressure_csv(path):
+    """(t [s], p [Pa]) of a two-column CSV with '#' comment lines (the experiment file)."""
+    data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2)
+    if data.shape[1] < 2:
+        raise StateFileError(f"{path}: expected two columns t, p")
+    return data[:, 0], data[:, 1]
+
+
+def impact_peaks(time, pressure, around, half_window=0.25):
+    """[(t_peak, p_peak)] : the largest finite pressure within ±half_window of each time in
+    `around` ((nan, nan) where the window holds no finite sample)."""
+    time, pressure = np.asarray(time), np.asarray(pressure)
+    out = []
+    for t0 in around:
+        m = (time >= t0 - half_window) & (time <= t0 + half_window) & np.isfinite(pressure)
+        if not m.any():
+            out.append((np.nan, np.nan))
+            continue
+        k = np.flatnonzero(m)[np.argmax(pressure[m])]
+        out.append((float(time[k]), float(pressure[k])))
+    return out
+
+
+def drift(ds: xr.Dataset) -> dict:
+    """Relative change from the first to the last row of the drift diagnostics:
+    volume, kernel-sum density mean, potential and kinetic energy (E/E_p(0))."""
+    first, last = ds.isel(time=0), ds.isel(time=-1)
+    ep0 = float(first.potential_energy)
+    return {"t_end": float(ds.time[-1]),
+            "volume": float(last.volume / first.volume - 1.0),
+            "kernel_density": float(last.kernel_density_mean / first.kernel_density_mean - 1.0),
+            "potential_energy": float(last.potential_energy / ep0 - 1.0),
+            "kinetic_energy_over_ep0": float(last.kinetic_energy / ep0)}
+
+
+def checkpoint_diagnostics(out_dir) -> xr.Dataset:
+    """The time-series diagnostics (volume, kernel-sum density, energies, divergence,
+    probes, ...) recomputed from each intact checkpoint of a run: the state is rebuilt
+    as a restart would (one rank), so at a checkpoint's time the values equal the in-run
+    time series row of that step up to the summation order."""
+    from .diagnostics import Diagnostics
+    from .io.checkpoint import read_checkpoint
+    from .parallel import SerialDomain
+    from .restart import case_from_checkpoint
+    from .simulation import build_solver
+    d = _check_dir(out_dir)
+    times, rows = [], []
+    for _, path in reversed(list_checkpoints(d)):
+        try:
+            fields, attrs = read_checkpoint(path, SerialDomain(None))
+        except StateFileError:
+            continue
+        _, case = case_from_checkpoint(attrs, [], d)
+        solver = build_solver(case, SerialDomain(None), (fields, attrs))
+        times.append(solver.time)
+        rows.append(Diagnostics(solver).row())
+    if not rows:
+        raise StateFileError(f"{d}: no intact checkpoints")
+    return xr.Dataset({k: ("time", np.array([r[k] for r in rows])) for k in rows[0]},
+                      coords={"time": ("time", np.array(times))})

@@ -64,8 +64,21 @@ def cmd_info(args):
     return 0
 
 
+def check_out_dir(path):
+    """Every rank sees the same file system: refuse an output path that cannot be a run
+    directory before any rank writes."""
+    from pathlib import Path
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise CaseError(f"-o {path}: exists and is not a directory")
+    parent = next((q for q in p.absolute().parents if q.exists()), None)
+    if not p.exists() and parent is not None and not parent.is_dir():
+        raise CaseError(f"-o {path}: {parent} is not a directory")
+
+
 def cmd_run(args):
     from .simulation import Run
+    check_out_dir(args.out)
     overrides = list(args.set)
     if args.t_end is not None:
         overrides.append(f"time.t_end={args.t_end!r}")
@@ -103,7 +116,7 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     from .integrator import RunStopped
     from .io.state import StateFileError
-    from .parallel import world
+    from .parallel import abort_all, world
     # errors below are reached by every rank alike (same input, global reductions):
     # report once, exit with the same code everywhere
     say = print if world()[0] == 0 else (lambda *a, **k: None)
@@ -119,6 +132,14 @@ def main(argv=None):
     except KeyboardInterrupt:
         say("parsph: interrupted", file=sys.stderr)
         return 130
+    except Exception:
+        # a failure on some ranks only (launched as `mpirun parsph ...`, without
+        # `python -m mpi4py`): end every rank instead of leaving the others waiting
+        if world()[1] > 1:
+            import traceback
+            traceback.print_exc()
+            abort_all(1)
+        raise
 
 
 if __name__ == "__main__":

@@ -93,6 +93,13 @@ def test_bad_input_run(tmp_path, args, name):
                                  *args), name)
 
 
+def test_output_path_that_is_a_file(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("not a directory")
+    _check_one_line_error(parsph("run", RUNS / "hydrostatic.toml", "-o", f), "-o")
+    assert f.read_text() == "not a directory"
+
+
 # ------------------------------------------------------------------------------------
 # parsph run / diff / determinism
 # ------------------------------------------------------------------------------------

@@ -1,0 +1,70 @@
+"""Long-run drift (the paper's Fig. 5): volume, kernel-sum density mean, potential energy
+E_p/E_p(0), kinetic energy and the centre elevation of several runs against time, on one
+figure, and a table of the drift at the end of each run.
+
+    python analysis/drift.py OUT [OUT ...] -o FIGDIR [--gauge centre]
+
+Writes FIGDIR/drift.png and FIGDIR/drift.md.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from parsph.analysis import drift, open_run  # noqa: E402
+from parsph.io.state import StateFileError  # noqa: E402
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="run output directories")
+    ap.add_argument("-o", "--out", required=True, help="directory for the figure and table")
+    ap.add_argument("--gauge", default="centre", help="gauge for the elevation panel")
+    args = ap.parse_args(argv)
+    try:
+        runs = [(f"{(ds := open_run(r)).attrs.get('label', '?')} ({Path(r).name})", ds)
+                for r in args.runs]
+    except StateFileError as e:
+        print(f"drift: error: {e}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    elev = f"elevation_{args.gauge}"
+    panels = [("volume", "V / V(0)", lambda ds: ds.volume / ds.volume[0]),
+              ("kernel_density_mean", "mean ρ̃ / ρref (inner)", lambda ds: ds.kernel_density_mean),
+              ("potential_energy", "E_p / E_p(0)", lambda ds: ds.potential_energy / ds.potential_energy[0]),
+              ("kinetic_energy", "E_k / E_p(0)", lambda ds: ds.kinetic_energy / ds.potential_energy[0])]
+    if all(elev in ds for _, ds in runs):
+        panels.append((elev, f"elevation at gauge {args.gauge} [m]", lambda ds: ds[elev]))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.1 * len(panels)), sharex=True)
+    for ax, (_, ylabel, f) in zip(axes, panels):
+        for name, ds in runs:
+            ax.plot(ds.time, f(ds), lw=0.8, label=name)
+        ax.set_ylabel(ylabel, fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    axes[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(out / "drift.png", dpi=150)
+    lines = ["| run | t_end [s] | ΔV/V(0) | Δρ̃/ρ̃(0) | ΔE_p/E_p(0) | E_k/E_p(0) |",
+             "|---|---|---|---|---|---|"]
+    for name, ds in runs:
+        d = drift(ds)
+        lines.append(f"| {name} | {d['t_end']:.2f} | {d['volume']:+.3e} | "
+                     f"{d['kernel_density']:+.3e} | {d['potential_energy']:+.3e} | "
+                     f"{d['kinetic_energy_over_ep0']:.3e} |")
+    table = "\n".join(lines) + "\n"
+    (out / "drift.md").write_text(table)
+    print(table, end="")
+    print(f"wrote {out / 'drift.png'} and {out / 'drift.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

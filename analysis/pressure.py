@@ -1,0 +1,90 @@
+"""SPHERIC Test 10, Sensor 1: the lateral impact pressure of one or more runs against the
+experiment (the paper's Fig. 2), with each impact's peak time and value.
+
+    python analysis/pressure.py OUT [OUT ...] -o FIGDIR [--probe sensor1]
+        [--experiment runs/data/SPHERIC10_lateral_water_pressure_sorted.csv]
+
+Writes FIGDIR/pressure.png and FIGDIR/pressure_peaks.md (a Markdown table: for each run and
+each of the four impacts, the peak time and its offset from the experiment's, and the peak
+value against the experiment's representative run).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from parsph.analysis import SPHERIC10_IMPACTS, impact_peaks, open_run, read_pressure_csv  # noqa: E402
+from parsph.io.state import StateFileError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+EXPERIMENT = ROOT / "runs" / "data" / "SPHERIC10_lateral_water_pressure_sorted.csv"
+
+
+def label_of(ds, out):
+    return f"{ds.attrs.get('label', '?')} ({Path(out).name})"
+
+
+def peaks_table(rows):
+    lines = ["| run | impact | t exp [s] | t run [s] | Δt [s] | p exp [kPa] | p run [kPa] | "
+             "p run / p exp |", "|---|---|---|---|---|---|---|---|"]
+    for name, peaks in rows:
+        for k, ((te, pe), (tr, pr)) in enumerate(zip(SPHERIC10_IMPACTS, peaks), 1):
+            lines.append(f"| {name} | {k} | {te:.3f} | {tr:.3f} | {tr - te:+.3f} | "
+                         f"{pe / 1e3:.2f} | {pr / 1e3:.2f} | {pr / pe:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="run output directories")
+    ap.add_argument("-o", "--out", required=True, help="directory for the figure and table")
+    ap.add_argument("--probe", default="sensor1", help="probe name in the case (default "
+                    "sensor1: pressure_sensor1 in the time series)")
+    ap.add_argument("--experiment", default=str(EXPERIMENT), help="t,p CSV of the experiment")
+    args = ap.parse_args(argv)
+    try:
+        runs = [(r, open_run(r)) for r in args.runs]
+        t_exp, p_exp = read_pressure_csv(args.experiment)
+    except (StateFileError, OSError) as e:
+        print(f"pressure: error: {e}", file=sys.stderr)
+        return 2
+    var = f"pressure_{args.probe}"
+    for r, ds in runs:
+        if var not in ds:
+            print(f"pressure: error: {r}: no {var} in the time series (probes: "
+                  f"{[v[9:] for v in ds.data_vars if v.startswith('pressure_')]})",
+                  file=sys.stderr)
+            return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(t_exp, p_exp / 1e3, color="0.6", lw=0.8, label="experiment (representative run)")
+    rows = []
+    for r, ds in runs:
+        t, p = ds.time.values, ds[var].values
+        ax.plot(t, p / 1e3, lw=0.9, label=label_of(ds, r))
+        rows.append((label_of(ds, r), impact_peaks(t, p, [te for te, _ in SPHERIC10_IMPACTS])))
+    for te, pe in SPHERIC10_IMPACTS:
+        ax.plot(te, pe / 1e3, "kv", ms=5)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("p [kPa]")
+    ax.set_xlim(0, max(float(ds.time[-1]) for _, ds in runs))
+    ax.legend(fontsize=8)
+    ax.set_title("SPHERIC Test 10, Sensor 1 (left wall, z = 0.093 m)")
+    fig.tight_layout()
+    fig.savefig(out / "pressure.png", dpi=150)
+    table = peaks_table(rows)
+    (out / "pressure_peaks.md").write_text(table)
+    print(table, end="")
+    print(f"wrote {out / 'pressure.png'} and {out / 'pressure_peaks.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

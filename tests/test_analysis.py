@@ -1,0 +1,101 @@
+"""The analysis layer: the peak finder and the drift numbers on signals with known answers,
+checkpoints read back through xarray against the in-run time series, and the analysis
+scripts on a short real run."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
+                             open_checkpoints, open_run, read_pressure_csv)
+from parsph.config import load_case
+from parsph.simulation import Run
+
+ROOT = Path(__file__).resolve().parent.parent
+EXPERIMENT = ROOT / "runs" / "data" / "SPHERIC10_lateral_water_pressure_sorted.csv"
+
+
+def test_impact_peaks_of_known_pulses():
+    t = np.arange(0.0, 8.0, 1e-3)
+    p = np.zeros_like(t)
+    for tk, pk in ((2.4, 3000.0), (4.0, 5000.0)):
+        p += pk * np.exp(-((t - tk) / 0.01) ** 2)
+    p[(t > 5.5) & (t < 6.0)] = np.nan
+    (t1, p1), (t2, p2), (t3, p3) = impact_peaks(t, p, [2.375, 4.067, 5.75])
+    assert abs(t1 - 2.4) < 1e-9 and abs(p1 - 3000.0) < 1e-6
+    assert abs(t2 - 4.0) < 1e-9 and abs(p2 - 5000.0) < 1e-6
+    assert 5.5 <= t3 <= 6.0 or np.isnan(t3)     # only the NaN gap and zeros in that window
+    assert np.isnan(impact_peaks(t, p, [20.0])[0][1])
+
+
+def test_experiment_peaks_are_the_documented_ones():
+    t, p = read_pressure_csv(EXPERIMENT)
+    for (te, pe), (tp, pp) in zip(SPHERIC10_IMPACTS, impact_peaks(t, p, [x for x, _ in
+                                                                        SPHERIC10_IMPACTS])):
+        assert abs(tp - te) < 0.003, (te, tp)        # benchmarks.md §1, to its 3 decimals
+        assert abs(pp - pe) < 0.006 * pe, (pe, pp)
+
+
+def test_drift_of_known_series():
+    t = np.linspace(0.0, 50.0, 501)
+    ds = xr.Dataset({"volume": ("time", 2.0 * (1 + 1e-3 * t / 50)),
+                     "kernel_density_mean": ("time", 1.0 - 0.023 * t / 50),
+                     "potential_energy": ("time", 10.0 * (1 + 0.8 * t / 50)),
+                     "kinetic_energy": ("time", 0.5 + 0 * t)}, coords={"time": t})
+    d = drift(ds)
+    assert d["t_end"] == 50.0
+    assert d["volume"] == pytest.approx(1e-3, rel=1e-12)
+    assert d["kernel_density"] == pytest.approx(-0.023, rel=1e-12)
+    assert d["potential_energy"] == pytest.approx(0.8, rel=1e-12)
+    assert d["kinetic_energy_over_ep0"] == pytest.approx(0.05, rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """SPHERIC Test 10 at dp = 7.5 mm (runs/demo.toml), 300 steps, every scheme on, with
+    checkpoints on the time-series schedule."""
+    out = tmp_path_factory.mktemp("analysis") / "demo"
+    case = load_case(ROOT / "runs" / "demo.toml", [
+        'scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
+        'scheme.shifting="ops"', "time.max_steps=300", "output.timeseries_every=0.01",
+        "checkpoint.every_sim_time=0.01", "checkpoint.keep=10", "output.progress_every=1e9"])
+    Run(case, out, echo=False).run()
+    return out
+
+
+def test_checkpoints_through_xarray_match_the_time_series(short_run):
+    ts = open_run(short_run)
+    ck = open_checkpoints(short_run)
+    assert ck.sizes["time"] >= 4 and ck.sizes["xz"] == 2
+    fluid = ck.kind.isel(time=0) == 0
+    volume = (ck.mass / ck.rho).where(fluid).sum("gid")
+    rows = ts.sel(time=ck.time)       # a checkpoint is written at a time-series row's step
+    assert np.array_equal(rows.step.values, ck.step.values)
+    # the same sum in gid order instead of (cell, gid) order: equal to round-off
+    np.testing.assert_allclose(volume.values, rows.volume.values, rtol=1e-13)
+    diag = checkpoint_diagnostics(short_run)
+    for v in ("volume", "kernel_density_mean", "potential_energy", "kinetic_energy",
+              "divu_rms", "pressure_sensor1"):
+        np.testing.assert_allclose(diag[v].values, rows[v].values, rtol=1e-12, err_msg=v)
+
+
+def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
+    for script, outputs in (("pressure.py", ["pressure.png", "pressure_peaks.md"]),
+                            ("drift.py", ["drift.png", "drift.md"])):
+        res = subprocess.run([sys.executable, str(ROOT / "analysis" / script), str(short_run),
+                              "-o", str(tmp_path)], capture_output=True, text=True,
+                             timeout=120)
+        assert res.returncode == 0, res.stderr
+        for name in outputs:
+            assert (tmp_path / name).stat().st_size > 0
+    peaks = (tmp_path / "pressure_peaks.md").read_text().splitlines()
+    assert len(peaks) == 2 + 4          # header + one row per impact (nan: run too short)
+    table = (tmp_path / "drift.md").read_text().splitlines()
+    assert len(table) == 3 and "δR-SPH-VEM+-HPDC-VCS-OPS" in table[2]
+    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "drift.py"),
+                          str(tmp_path / "missing"), "-o", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
