@@ -13,7 +13,7 @@ import time
 import h5py
 import numpy as np
 import pytest
-from mpitools import (ALL_ON, RUNS, assert_identical, assert_timeseries_match, mpi_env,
+from mpitools import (ALL_ON, ROOT, RUNS, assert_identical, assert_timeseries_match, mpi_env,
                       parsph_command, run_parsph, sets)
 
 from parsph.analysis import open_run
@@ -248,6 +248,27 @@ def test_sigterm_to_mpirun_leaves_a_valid_checkpoint(tmp_path):
     (_, path), = list_checkpoints(out)
     rows, _ = read_checkpoint(path, SerialDomain(None))
     assert len(rows["gid"]) == 3008
+
+
+def test_sigterm_to_graceful_mpirun_exits_zero(tmp_path):
+    # scripts/mpirun-graceful: SIGTERM to the launcher reaches the ranks as SIGUSR1.
+    out = tmp_path / "out"
+    cmd = [str(ROOT / "scripts" / "mpirun-graceful")] + parsph_command(2, "run", DEMO, "-o",
+                                                                       out)[1:]
+    proc = subprocess.Popen(cmd + ["--set", "output.progress_every=0.5"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=mpi_env())
+    try:
+        wait_for(out / "log.txt", "ETA")
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped on SIGUSR1" in (out / "log.txt").read_text()
+    (_, path), = list_checkpoints(out)
+    rows, attrs = read_checkpoint(path, SerialDomain(None))
+    assert attrs["ranks"] == 2 and len(rows["gid"]) == 3008
 
 
 def test_wall_budget_stops_cleanly(tmp_path):
