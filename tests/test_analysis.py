@@ -61,7 +61,8 @@ def short_run(tmp_path_factory):
     case = load_case(ROOT / "runs" / "demo.toml", [
         'scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
         'scheme.shifting="ops"', "time.max_steps=300", "output.timeseries_every=0.01",
-        "checkpoint.every_sim_time=0.01", "checkpoint.keep=10", "output.progress_every=1e9"])
+        "checkpoint.every_sim_time=0.01", "checkpoint.keep=10", "output.progress_every=1e9",
+        "output.fields_every=0.02"])
     Run(case, out, echo=False).run()
     return out
 
@@ -91,6 +92,13 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
         assert res.returncode == 0, res.stderr
         for name in outputs:
             assert (tmp_path / name).stat().st_size > 0
+    for field in ("divu", "kernel_density"):
+        res = subprocess.run([sys.executable, str(ROOT / "analysis" / "fields.py"),
+                              str(short_run), str(short_run), "-o", str(tmp_path), "--field",
+                              field, "--times", "0.02", "0.04"], capture_output=True,
+                             text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert (tmp_path / f"fields_{field}.png").stat().st_size > 0
     peaks = (tmp_path / "pressure_peaks.md").read_text().splitlines()
     assert len(peaks) == 2 + 4          # header + one row per impact (nan: run too short)
     table = (tmp_path / "drift.md").read_text().splitlines()

@@ -1,0 +1,93 @@
+"""Particle-field maps (the paper's Fig. 3 and 4): ⟨∇·u⟩ or the kernel-sum density ratio
+ρ̃/ρref of several runs side by side at chosen times, in the tank frame, on one colour scale.
+
+    python analysis/fields.py OUT [OUT ...] -o FIGDIR --field divu --times 2.8 6.7 9.5
+    python analysis/fields.py OUT [OUT ...] -o FIGDIR --field kernel_density --times 1.5 7.4
+
+Each panel is the field snapshot nearest to the asked time (its time is in the title; a run
+must have been made with output.fields_every > 0). Writes FIGDIR/fields_<field>.png.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import h5py
+import matplotlib
+import numpy as np
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from parsph.analysis import open_fields  # noqa: E402
+from parsph.case_setup import build_motion  # noqa: E402
+from parsph.config import CaseError, load_case  # noqa: E402
+from parsph.io.state import StateFileError  # noqa: E402
+
+LABELS = {"divu": ("⟨∇·u⟩ [1/s]", "RdBu_r"), "kernel_density": ("ρ̃ / ρref", "viridis")}
+
+
+def snapshot(out, t):
+    """(time, tank-frame positions, field arrays) of the fluid in the snapshot nearest t."""
+    entries = open_fields(out)
+    ts, path = min(entries, key=lambda e: abs(e[0] - t))
+    with h5py.File(path, "r") as f:
+        data = {k: f[k][()] for k in ("pos", "kind", "divu", "kernel_density")}
+    fluid = data["kind"] == 0
+    motion = build_motion(load_case(Path(out) / "run.toml"))
+    pos = data["pos"][fluid]
+    if motion.is_moving:
+        pos = motion.to_tank_frame(pos, ts)
+    return ts, pos, {k: v[fluid] for k, v in data.items() if k in LABELS}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="run output directories")
+    ap.add_argument("-o", "--out", required=True, help="directory for the figure")
+    ap.add_argument("--field", choices=sorted(LABELS), default="divu")
+    ap.add_argument("--times", type=float, nargs="+", required=True, help="times [s]")
+    ap.add_argument("--range", type=float, nargs=2, metavar=("MIN", "MAX"),
+                    help="colour scale (default: symmetric 99th percentile for divu, "
+                    "1st-99th percentile for kernel_density, over all panels)")
+    args = ap.parse_args(argv)
+    try:
+        panels = [[(r, *snapshot(r, t)) for t in args.times] for r in args.runs]
+    except (StateFileError, CaseError, OSError) as e:
+        print(f"fields: error: {e}", file=sys.stderr)
+        return 2
+    values = np.concatenate([p[3][args.field] for row in panels for p in row])
+    if args.range:
+        lo, hi = args.range
+    elif args.field == "divu":
+        hi = float(np.percentile(np.abs(values), 99))
+        lo = -hi
+    else:
+        lo, hi = (float(x) for x in np.percentile(values, [1, 99]))
+    label, cmap = LABELS[args.field]
+    nr, nt = len(panels), len(args.times)
+    every = np.concatenate([p[2] for row in panels for p in row])
+    span = every.max(axis=0) - every.min(axis=0)
+    aspect = float(span[1] / span[0]) if span[0] > 0 else 1.0
+    fig, axes = plt.subplots(nr, nt, figsize=(3.6 * nt + 1.2, (3.6 * aspect + 0.5) * nr),
+                             squeeze=False, constrained_layout=True)
+    for i, row in enumerate(panels):
+        for j, (run, ts, pos, fields) in enumerate(row):
+            ax = axes[i, j]
+            sc = ax.scatter(pos[:, 0], pos[:, 1], c=fields[args.field], s=2, cmap=cmap,
+                            vmin=lo, vmax=hi, linewidths=0)
+            ax.set_aspect("equal")
+            ax.set_title(f"{Path(run).name}, t = {ts:.2f} s", fontsize=8)
+            ax.tick_params(labelsize=6)
+    fig.colorbar(sc, ax=axes, label=label, shrink=0.8)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"fields_{args.field}.png"
+    fig.savefig(path, dpi=150)
+    print(f"wrote {path} (colour scale {lo:.4g} .. {hi:.4g})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
