@@ -99,6 +99,14 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
                              text=True, timeout=120)
         assert res.returncode == 0, res.stderr
         assert (tmp_path / f"fields_{field}.png").stat().st_size > 0
+    rep = tmp_path / "report"
+    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "report.py"), str(short_run),
+                          "-o", str(rep), "--divu-times", "0.02", "--density-times", "0.04"],
+                         capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stderr
+    text = (rep / "report.md").read_text()
+    for figure in ("drift.png", "pressure.png", "fields_divu.png", "fields_kernel_density.png"):
+        assert f"]({figure})" in text and (rep / figure).stat().st_size > 0
     peaks = (tmp_path / "pressure_peaks.md").read_text().splitlines()
     assert len(peaks) == 2 + 4          # header + one row per impact (nan: run too short)
     table = (tmp_path / "drift.md").read_text().splitlines()

@@ -1,0 +1,78 @@
+"""One Markdown report for a set of runs: what each run is, the drift figure and table,
+the Sensor 1 pressure figure and peak table (runs that have the probe), and field maps.
+
+    python analysis/report.py OUT [OUT ...] -o REPORTDIR [--divu-times 2.8 6.7 9.5]
+        [--density-times 1.5 7.4 11.3]
+
+Writes REPORTDIR/report.md with its figures next to it.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import drift  # noqa: E402
+import fields  # noqa: E402
+import pressure  # noqa: E402
+
+from parsph.analysis import open_fields, open_run  # noqa: E402
+from parsph.io.state import StateFileError  # noqa: E402
+
+
+def run_line(out):
+    ds = open_run(out)
+    log = Path(out, "log.txt").read_text().splitlines() if Path(out, "log.txt").exists() else []
+    done = next((l for l in reversed(log) if l.startswith(("done:", "stopped on"))), "")
+    return (f"| `{out}` | {ds.attrs.get('label', '?')} | {float(ds.time[-1]):.3f} | "
+            f"{int(ds.step[-1])} | {done[:90]} |"), ds
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="run output directories")
+    ap.add_argument("-o", "--out", required=True, help="directory for report.md and figures")
+    ap.add_argument("--divu-times", type=float, nargs="*", default=[])
+    ap.add_argument("--density-times", type=float, nargs="*", default=[])
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        lines = [run_line(r) for r in args.runs]
+    except (StateFileError, OSError) as e:
+        print(f"report: error: {e}", file=sys.stderr)
+        return 2
+    doc = ["# parsph report", "", "| run | scheme | t_end [s] | steps | last log line |",
+           "|---|---|---|---|---|", *[l for l, _ in lines], ""]
+    if drift.main([*args.runs, "-o", str(out)]) != 0:
+        return 2
+    doc += ["## Drift", "", "![drift](drift.png)", "", (out / "drift.md").read_text(), ""]
+    with_probe = [r for r, (_, ds) in zip(args.runs, lines) if "pressure_sensor1" in ds]
+    if with_probe:
+        if pressure.main([*with_probe, "-o", str(out)]) != 0:
+            return 2
+        doc += ["## Sensor 1 pressure", "", "![pressure](pressure.png)", "",
+                (out / "pressure_peaks.md").read_text(), ""]
+    with_fields = [r for r in args.runs if _has_fields(r)]
+    for field, times in (("divu", args.divu_times), ("kernel_density", args.density_times)):
+        if times and with_fields:
+            if fields.main([*with_fields, "-o", str(out), "--field", field,
+                            "--times", *map(str, times)]) != 0:
+                return 2
+            doc += [f"## {field} maps", "", f"![{field}](fields_{field}.png)", ""]
+    (out / "report.md").write_text("\n".join(doc))
+    print(f"wrote {out / 'report.md'}")
+    return 0
+
+
+def _has_fields(out):
+    try:
+        return bool(open_fields(out))
+    except StateFileError:
+        return False
+
+
+if __name__ == "__main__":
+    sys.exit(main())
