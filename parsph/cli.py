@@ -83,7 +83,7 @@ def cmd_run(args):
     if args.t_end is not None:
         overrides.append(f"time.t_end={args.t_end!r}")
     case = load_case(args.case, overrides)
-    Run(case, args.out).run()
+    Run(case, args.out).run(signals=args.signals)
     return 0
 
 
@@ -92,7 +92,7 @@ def cmd_restart(args):
     overrides = list(args.set)
     if args.t_end is not None:
         overrides.append(f"time.t_end={args.t_end!r}")
-    Run.restart(args.out, overrides).run()
+    Run.restart(args.out, overrides).run(signals=args.signals)
     return 0
 
 
@@ -113,7 +113,11 @@ def cmd_diff(args):
 
 
 def main(argv=None):
+    from .stopsignals import StopSignals
+    # first thing: from here on SIGTERM / SIGUSR1 ask for a clean stop instead of killing
+    signals = StopSignals().install() if argv is None else None
     args = _parser().parse_args(argv)
+    args.signals = signals
     from .integrator import RunStopped
     from .io.state import StateFileError
     from .parallel import abort_all, world

@@ -7,48 +7,17 @@ the rows and snapshots the uninterrupted run would have written.
 """
 from __future__ import annotations
 
-import signal
 import tomllib
 
 from .config import Case, CaseError, apply_overrides, case_from_dict, case_to_dict
 from .io.checkpoint import list_checkpoints, read_checkpoint
 from .io.state import StateFileError
+from .stopsignals import (STOP_NAMES, STOP_NONE, STOP_SIGTERM, STOP_SIGUSR1,  # noqa: F401
+                          STOP_WALL_BUDGET, StopSignals)
 
 #: Case keys a restart may change: what and when to write, and when to stop.
 RESTARTABLE_SECTIONS = ("output", "checkpoint")
 RESTARTABLE_KEYS = ("time.t_end", "time.max_steps", "time.wall_budget", "case.description")
-
-#: Stop requests, in increasing priority (the code is reduced with max over the ranks).
-STOP_NONE, STOP_WALL_BUDGET, STOP_SIGUSR1, STOP_SIGTERM = 0, 1, 2, 3
-STOP_NAMES = {STOP_WALL_BUDGET: "the wall-clock budget (time.wall_budget)",
-              STOP_SIGUSR1: "SIGUSR1", STOP_SIGTERM: "SIGTERM"}
-
-
-class StopSignals:
-    """While active, SIGTERM and SIGUSR1 only record that a stop was asked for; the run
-    ends its step, checkpoints and exits 0 (Slurm sends them before a time limit)."""
-
-    _codes = {signal.SIGTERM: STOP_SIGTERM, signal.SIGUSR1: STOP_SIGUSR1}
-
-    def __init__(self):
-        self.requested = STOP_NONE
-        self._previous = {}
-
-    def _handler(self, signum, frame):
-        self.requested = max(self.requested, self._codes[signum])
-
-    def __enter__(self):
-        for sig in self._codes:
-            try:
-                self._previous[sig] = signal.signal(sig, self._handler)
-            except ValueError:          # not the main thread: leave signals alone
-                pass
-        return self
-
-    def __exit__(self, *exc):
-        for sig, old in self._previous.items():
-            signal.signal(sig, old)
-        self._previous.clear()
 
 
 def _flatten(d, prefix=""):

@@ -1,6 +1,7 @@
 """The run loop: set-up from a case, stepping, output schedules, progress, stop conditions."""
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time as wallclock
@@ -260,8 +261,10 @@ class Run:
         agreed = self.solver.domain.allmax(2 * code + due)
         return agreed // 2, bool(agreed % 2) or agreed // 2 != STOP_NONE
 
-    def run(self, t_end=None):
-        """Step to t_end (or max_steps); returns the stop code (0 = reached the end)."""
+    def run(self, t_end=None, signals=None):
+        """Step to t_end (or max_steps); returns the stop code (0 = reached the end).
+        `signals`: a StopSignals the caller installed for the whole process (the CLI);
+        by default the handlers are installed for the run loop only."""
         s = self.solver
         t_end = self.case.time.t_end if t_end is None else t_end
         max_steps = self.case.time.max_steps
@@ -270,7 +273,8 @@ class Run:
         start = last = last_ckpt = wallclock.perf_counter()
         step0, t_start, n_logged_lost = s.step_count, s.time, 0
         stop = STOP_NONE
-        with StopSignals() as self.signals:
+        scope = contextlib.nullcontext(signals) if signals is not None else StopSignals()
+        with scope as self.signals:
             try:
                 while s.time < t_end and not (max_steps and s.step_count >= max_steps):
                     s.step()

@@ -137,12 +137,10 @@ ran="srun exit $rc after $(( SECONDS - T0 )) s"
 
 # ---- decide
 line=$(status_of); st=$?
+# finished is finished, whatever srun says (the warning signal may come after the end)
+[ "$st" -ne 0 ] || { chainlog "$line; $ran; chain done"; exit 0; }
 [ "$rc" -eq 0 ] || stop_chain "$ran; $line"
-case $st in
-  0) chainlog "$line; $ran; chain done"; exit 0 ;;
-  1) ;;
-  *) stop_chain "$ran; $line" ;;
-esac
+[ "$st" -eq 1 ] || stop_chain "$ran; $line"
 [ "$GOT_TERM" = 0 ] || stop_chain "$line; $ran: not resubmitting; continue with: OUT=$OUT sbatch $CHAIN_SCRIPT"
 step=$(sed -n 's/.* step \([0-9][0-9]*\),.*/\1/p' <<<"$line")
 [ -n "$step" ] && [ "$step" -gt "$CHAIN_LAST_STEP" ] || stop_chain "$line; $ran; no progress since the previous job (step ${CHAIN_LAST_STEP})"

@@ -212,6 +212,27 @@ def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     assert_no_duplicate_times(out)
 
 
+def test_signal_during_set_up_stops_after_the_first_step(tmp_path):
+    # the command line installs its handlers before anything heavy: a SIGUSR1 while the
+    # case is being set up is kept and honoured after the first step
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=serial_env())
+    try:
+        t0 = time.monotonic()
+        while not (out / "log.txt").exists():     # written before the particles are built
+            assert time.monotonic() - t0 < 60
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGUSR1)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    (step, _), = list_checkpoints(out)
+    assert step == 1 and "stopped on SIGUSR1" in (out / "log.txt").read_text()
+
+
 def mpirun_and_signal(out, sig):
     proc = subprocess.Popen(parsph_command(2, "run", DEMO, "-o", out, "--set",
                                            "output.progress_every=0.5"),
