@@ -38,8 +38,8 @@ launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finish
 }
 
 spheric() {
-  launch spheric10-dR runs/spheric10.toml --set time.t_end=8.35
-  launch spheric10-all runs/spheric10.toml --set time.t_end=8.35 "${ALL_ON[@]}"
+  launch spheric10-dR runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001
+  launch spheric10-all runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001 "${ALL_ON[@]}"
 }
 
 circular12() {
