@@ -76,23 +76,23 @@ def check_out_dir(path):
         raise CaseError(f"-o {path}: {parent} is not a directory")
 
 
+def _overrides(args):
+    """--set overrides, with --t-end as time.t_end."""
+    extra = [f"time.t_end={args.t_end!r}"] if args.t_end is not None else []
+    return list(args.set) + extra
+
+
 def cmd_run(args):
     from .simulation import Run
     check_out_dir(args.out)
-    overrides = list(args.set)
-    if args.t_end is not None:
-        overrides.append(f"time.t_end={args.t_end!r}")
-    case = load_case(args.case, overrides)
+    case = load_case(args.case, _overrides(args))
     Run(case, args.out).run(signals=args.signals)
     return 0
 
 
 def cmd_restart(args):
     from .simulation import Run
-    overrides = list(args.set)
-    if args.t_end is not None:
-        overrides.append(f"time.t_end={args.t_end!r}")
-    Run.restart(args.out, overrides).run(signals=args.signals)
+    Run.restart(args.out, _overrides(args)).run(signals=args.signals)
     return 0
 
 

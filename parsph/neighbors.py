@@ -112,24 +112,12 @@ class NeighbourListBuilder:
 
     def __init__(self, cap=64):
         self.cap = cap
-        self._rows = np.empty((0, cap), dtype=np.int32)
-        self._index = np.empty(0, dtype=np.int32)
-
-    def _buffer(self, name, shape):
-        """A reused scratch array of at least `shape` (fresh large arrays cost a page
-        fault per 4 KiB on first touch, which is a sizeable part of a sort)."""
-        buf = getattr(self, name)
-        if buf.shape[0] < shape[0] or buf.shape[1:] != shape[1:]:
-            buf = np.empty((int(shape[0] * 1.2) + 16,) + shape[1:], dtype=np.int32)
-            setattr(self, name, buf)
-        return buf[:shape[0]]
 
     def build(self, pos, cell_x, cell_z, cell_start, ncx, ncz, radius):
-        """(start, index); `index` is a view of a buffer that the next build overwrites."""
         n = pos.shape[0]
         counts = np.empty(n, dtype=np.int64)
         while True:
-            rows = self._buffer("_rows", (n, self.cap))
+            rows = np.empty((n, self.cap), dtype=np.int32)
             _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius * radius,
                              self.cap, counts, rows)
             most = int(counts.max()) if n else 0
@@ -138,7 +126,7 @@ class NeighbourListBuilder:
             self.cap = int(most * 1.25) + 8
         start = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(counts, out=start[1:])
-        index = self._buffer("_index", (int(start[-1]),))
+        index = np.empty(start[-1], dtype=np.int32)
         _compact_rows(rows, start, index)
         return start, index
 

@@ -236,8 +236,6 @@ class Run:
         own = s.domain.owned(s.p)
         rows = {k: v[own] for k, v in s.p.state().items()}
         t0 = wallclock.perf_counter()
-        if self.ts is not None:
-            self.ts.flush()
         write_checkpoint(path, s.domain, rows, self.checkpoint_attrs())
         if self.root:
             prune_checkpoints(self.out, self.case.checkpoint.keep)

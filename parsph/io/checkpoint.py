@@ -41,7 +41,6 @@ CHECKPOINT_DIR = "checkpoints"
 PARTICLES_GROUP = "particles"
 RESERVED_ATTRS = ("format", "format_version", "n_particles", "checksums", "complete")
 _NAME_RE = re.compile(r"^ckpt_(\d{9})\.h5$")
-_MASK64 = (1 << 64) - 1
 
 
 def checkpoint_name(step: int) -> str:
@@ -91,9 +90,9 @@ def field_checksum(a: np.ndarray, first_row: int) -> int:
 
 
 def _global_checksums(domain, fields, first_row):
-    sums = {name: domain.allsum(field_checksum(a, first_row)) & _MASK64
-            for name, a in fields.items()}
-    return {name: f"{v:016x}" for name, v in sums.items()}
+    names = sorted(fields)
+    local = np.array([field_checksum(fields[n], first_row) for n in names], dtype=np.uint64)
+    return {n: f"{int(v):016x}" for n, v in zip(names, domain.allsum(local))}
 
 
 def write_checkpoint(path, domain, fields, attrs) -> None:

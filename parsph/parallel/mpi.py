@@ -167,10 +167,7 @@ class MPIDomain:
         the imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list."""
         if self.cuts is None and self._distributed_start:
-            work = column_work(self._columns(particles, from_sorted_positions),
-                               particle_work(particles.kind), self.grid.ncx)
-            self.cuts = balanced_cuts(self.allsum(work), self.size)
-            self.owned_mask = np.ones(particles.n, dtype=bool)
+            self.owned_mask = np.ones(particles.n, dtype=bool)   # cut below, then migrate
         elif self.cuts is None:
             self.scatter_initial(particles)
         keep = self.owned_mask & (particles.kind != LOST)
@@ -180,6 +177,8 @@ class MPIDomain:
         counts = column_work(cx, particle_work(particles.kind), self.grid.ncx)
         global_counts = np.empty_like(counts)
         self.comm.Allreduce(counts, global_counts, op=MPI.SUM)
+        if self.cuts is None:
+            self.cuts = balanced_cuts(global_counts, self.size)
         per_rank = np.add.reduceat(global_counts, self.cuts[:-1])
         mean = global_counts.sum() / self.size
         self.last_imbalance = float(per_rank.max() / mean) if mean > 0 else 1.0
