@@ -112,6 +112,18 @@ class SchemeSection:
     vem_plus_pressure: str = _key("sum", "-", "VEM+: 'sum' accelerates with p_VEM + p_VEM-II "
                                   "(the paper's eq. 2-4), 'secondary' with p_VEM-II alone.",
                                   choices=("sum", "secondary"))
+    vem_plus_source: str = _key("fluid", "-", "VEM+: divergence in the PPE source, 'fluid' = "
+                                "VEM's fluid-neighbour divergence (schemes.md §5.1), 'all' = fluid "
+                                "and wall neighbours with the wall velocity (the divu diagnostic).",
+                                choices=("fluid", "all"))
+    vem_plus_wall_vicinity: str = _key("dirichlet", "-", "VEM+: 'dirichlet' = p_VEM-II = 0 on "
+                                       "wall-vicinity particles (category 4, as VCS §7.3); "
+                                       "'solve' = they take the Jacobi step like inner "
+                                       "particles (walls hold the Shepard average).",
+                                       choices=("dirichlet", "solve"))
+    vem_plus_diagonal: str = _key("wc", "-", "VEM+: 'wc' = the weakly-compressible diagonal "
+                                  "1/(rho0 c0^2 dt^2) of schemes.md §12 option B; 'none' = the "
+                                  "literal PPE (option A).", choices=("wc", "none"))
     hpdc: bool = _key(False, "-", "Hyperbolic/parabolic divergence cleaning (Fourtakas et al. "
                       "2023, schemes.md §6): the psi field, -grad psi in the momentum equation.")
     vcs: bool = _key(False, "-", "Volume-conservation shifting (Khayyer et al. 2022, schemes.md "

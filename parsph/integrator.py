@@ -131,12 +131,15 @@ class Solver:
         t^n with the dt of the step being taken (schemes.md §10.2 P1)."""
         if self.divergence == "none" and not self.vcs:
             return
-        p, d, ph = self.p, self.d, self.case.physics
+        p, d, ph, sc = self.p, self.d, self.case.physics, self.case.scheme
         nb = self.cells()
         vem2 = self.divergence == "vem+"
         pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
                        self.f_coef, self.support2, d.c0, dt, ph.rho0, self.rhoref,
-                       p.kernel_sum, self.vcs, vem2, p.p_vcs, p.p_vem2, p.divu_fluid,
+                       p.kernel_sum, self.vcs, vem2, sc.vem_plus_source == "all",
+                       sc.vem_plus_wall_vicinity == "solve",
+                       1.0 if sc.vem_plus_diagonal == "wc" else 0.0, p.divu,
+                       p.p_vcs, p.p_vem2, p.divu_fluid,
                        p.p_vem, p.ppe_new, p.ppe_new2)
         self.domain.refresh(p, "ppe_new", "ppe_new2")
         ppe_vicinity(p.pos, p.kind, p.cat, *nb, d.support, p.ppe_new, p.ppe_new2, p.p_vcs,

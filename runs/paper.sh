@@ -3,7 +3,12 @@
 # interrupted run continues where it stopped when this script is started again (a finished
 # run is skipped). Results go to out/paper/<name>/.
 #
-#   bash runs/paper.sh [spheric|circular12|circular50|all]     (NP=2 by default)
+#   bash runs/paper.sh [spheric|circular12|circular50|all|RUN ...]     (NP=2 by default)
+#
+# RUN is one run's name (spheric10-dR, spheric10-all, circ12-dR, circ12-vem-hpdc,
+# circ12-vem+-hpdc, circ50-dR, circ50-vcs, circ50-ops, circ50-ops-vcs), so two streams can
+# share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &` and
+# `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #
 # SPHERIC Test 10 (benchmarks.md §1): dp = 4 mm, 8.35 s, δR-SPH and all schemes on
 # (δR-SPH-VEM+-HPDC-VCS-OPS). Circular tank (benchmarks.md §2) at dp = 5 mm (R/dp = 30,
@@ -27,7 +32,9 @@ launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finish
     echo "== $name: finished ($(parsph status "$out"))"
     return 0
   fi
-  local cmd=(scripts/mpirun-graceful -n "$NP" python -m mpi4py -m parsph.cli)
+  # --bind-to none: Open MPI pins rank 0 of every job to core 0, so two concurrent streams
+  # would share one core (measured: 109 instead of 215 steps/s each)
+  local cmd=(scripts/mpirun-graceful --bind-to none -n "$NP" python -m mpi4py -m parsph.cli)
   if ls "$out"/checkpoints/ckpt_*.h5 >/dev/null 2>&1; then
     echo "== $name: continuing"
     NUMBA_NUM_THREADS=1 "${cmd[@]}" restart "$out"
@@ -37,32 +44,40 @@ launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finish
   fi
 }
 
-spheric() {
-  launch spheric10-dR runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001
-  launch spheric10-all runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001 "${ALL_ON[@]}"
+SPHERIC=(runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001)
+CIRC12=(runs/circular_tank.toml --set particles.dp=0.005 --set time.t_end=12
+        --set output.fields_every=0.1)
+CIRC50=(runs/circular_tank.toml --set particles.dp=0.005 --set time.t_end=50
+        --set output.fields_every=0.5)
+
+run_one() {   # run_one NAME: the case and switches of one named run
+  case $1 in
+    spheric10-dR)    launch "$1" "${SPHERIC[@]}" ;;
+    spheric10-all)   launch "$1" "${SPHERIC[@]}" "${ALL_ON[@]}" ;;
+    circ12-dR)       launch "$1" "${CIRC12[@]}" ;;
+    circ12-vem-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem"' --set scheme.hpdc=true ;;
+    circ12-vem+-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem+"' --set scheme.hpdc=true ;;
+    circ50-dR)       launch "$1" "${CIRC50[@]}" ;;
+    circ50-vcs)      launch "$1" "${CIRC50[@]}" --set scheme.vcs=true ;;
+    circ50-ops)      launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' ;;
+    circ50-ops-vcs)  launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' --set scheme.vcs=true ;;
+    *) echo "paper.sh: unknown run '$1' (see the usage line)" >&2; exit 2 ;;
+  esac
 }
 
-circular12() {
-  local c=(runs/circular_tank.toml --set particles.dp=0.005 --set time.t_end=12
-           --set output.fields_every=0.1)
-  launch circ12-dR "${c[@]}"
-  launch circ12-vem-hpdc "${c[@]}" --set 'scheme.divergence="vem"' --set scheme.hpdc=true
-  launch circ12-vem+-hpdc "${c[@]}" --set 'scheme.divergence="vem+"' --set scheme.hpdc=true
-}
+GROUP_spheric=(spheric10-dR spheric10-all)
+GROUP_circular12=(circ12-dR circ12-vem-hpdc circ12-vem+-hpdc)
+GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
 
-circular50() {
-  local c=(runs/circular_tank.toml --set particles.dp=0.005 --set time.t_end=50
-           --set output.fields_every=0.5)
-  launch circ50-dR "${c[@]}"
-  launch circ50-vcs "${c[@]}" --set scheme.vcs=true
-  launch circ50-ops "${c[@]}" --set 'scheme.shifting="ops"'
-  launch circ50-ops-vcs "${c[@]}" --set 'scheme.shifting="ops"' --set scheme.vcs=true
-}
-
-case ${1:-all} in
-  spheric) spheric ;;
-  circular12) circular12 ;;
-  circular50) circular50 ;;
-  all) spheric; circular12; circular50 ;;
-  *) echo "usage: bash runs/paper.sh [spheric|circular12|circular50|all]" >&2; exit 2 ;;
-esac
+[ $# -gt 0 ] || set -- all
+for arg in "$@"; do
+  case $arg in
+    spheric) names=("${GROUP_spheric[@]}") ;;
+    circular12) names=("${GROUP_circular12[@]}") ;;
+    circular50) names=("${GROUP_circular50[@]}") ;;
+    all) names=("${GROUP_spheric[@]}" "${GROUP_circular12[@]}" "${GROUP_circular50[@]}") ;;
+    -h|--help) sed -n '2,/^[^#]/p' "$0" | grep '^#'; exit 0 ;;
+    *) names=("$arg") ;;
+  esac
+  for name in "${names[@]}"; do run_one "$name"; done
+done

@@ -224,7 +224,12 @@ def test_vcs_pressure_is_zero_on_uniform_lattice():
 def jittered_tank():
     """A jittered fluid block (22 x 14, jitter 0.1 dp, density +-0.3 %) on four uniform
     wall layers, random velocities; VCS and VEM+ on."""
-    case = free_case(['scheme.divergence="vem+"', "scheme.vcs=true", "scheme.hpdc=true"])
+    return jittered_solver()
+
+
+def jittered_solver(extra=()):
+    case = free_case(['scheme.divergence="vem+"', "scheme.vcs=true", "scheme.hpdc=true",
+                      *extra])
     rng = np.random.default_rng(11)
     fluid = block(22, 14) + rng.uniform(-0.1, 0.1, (22 * 14, 2)) * DP
     wall = block(30, 4, x0=-4 * DP, z0=-4 * DP)
@@ -239,8 +244,11 @@ def jittered_tank():
     return case, s
 
 
-def _reference_sweep(s, dt, p_old1, p_old2):
-    """schemes.md §5.1, §7.1-7.3, §12 (option B) in numpy."""
+def _reference_sweep(s, dt, p_old1, p_old2, source="fluid", wall_vicinity="dirichlet",
+                     diagonal="wc"):
+    """schemes.md §5.1, §7.1-7.3, §12 in numpy (option B unless diagonal = "none"; the
+    VEM+ source from fluid neighbours, or from fluid and walls; category 4 Dirichlet, or
+    solved like the inner particles for VEM+)."""
     p, c0, rhoref, rho0 = s.p, s.d.c0, s.rhoref, s.case.physics.rho0
     P = Pairs(s)
     i, j = P.i, P.j
@@ -249,19 +257,22 @@ def _reference_sweep(s, dt, p_old1, p_old2):
     V = p.mass[j] / p.rho[j]
     uij = p.vel[i] - p.vel[j]
     divF = -P.sum(V * P.F * (uij * P.rij).sum(axis=1), fl_i & fl_j)
+    div_all = -P.sum(V * P.F * (uij * P.rij).sum(axis=1), fl_i)
     p_vem = -p.rho * c0 * c0 * dt * divF
     a = 8.0 * p.mass[j] / (p.rho[i] + p.rho[j]) ** 2 * (-P.F)
     A = P.sum(a, fl_i)
     PA1 = P.sum(a * p_old1[j], fl_i)
     PA2 = P.sum(a * p_old2[j], fl_i)
     d1 = 1.0 / (rhoref * c0 * c0 * dt * dt)
-    d2 = 1.0 / (rho0 * c0 * c0 * dt * dt)
+    d2 = 1.0 / (rho0 * c0 * c0 * dt * dt) if diagonal == "wc" else 0.0
+    src2 = divF if source == "fluid" else div_all
     fluid = p.kind == FLUID
     new1 = np.zeros(p.n)
     new2 = np.zeros(p.n)
     free = fluid & np.isin(p.cat, [2, 3])
     new1[free] = (PA1[free] + (p.kernel_sum[free] - rhoref) / (rhoref * dt * dt)) / (A[free] + d1)
-    new2[free] = (PA2[free] - divF[free] / dt) / (A[free] + d2)
+    free2 = fluid & np.isin(p.cat, [2, 3] if wall_vicinity == "dirichlet" else [2, 3, 4])
+    new2[free2] = (PA2[free2] - src2[free2] / dt) / (A[free2] + d2)
     out1, out2 = new1.copy(), new2.copy()
     for k in np.flatnonzero(fluid & (p.cat == 2)):        # vicinity: nearest inner
         m = (i == k) & fl_j & (p.cat[j] == 3)
@@ -309,6 +320,34 @@ def test_pressure_sweep_matches_reference(jittered_tank):
     # the Dirichlet categories are 0 and the sum "p_VEM + p_VEM-II" is what a_VEM uses
     assert np.all(p.p_vcs[fl & np.isin(p.cat, [0, 1, 4])] == 0.0)
     np.testing.assert_allclose(p.p_corr[fl], (p.p_vem + p.p_vem2)[fl], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("source, wall_vicinity, diagonal", [
+    ("all", "dirichlet", "wc"), ("fluid", "solve", "wc"), ("fluid", "dirichlet", "none"),
+    ("all", "solve", "none")])
+def test_vem_plus_design_options_match_reference(source, wall_vicinity, diagonal):
+    # The §12 design choices as case keys (scheme.vem_plus_source / _wall_vicinity /
+    # _diagonal) against the numpy formulas, same bound as above; each option must also
+    # change p_VEM-II against the default, or the key would do nothing.
+    case, s = jittered_solver([f'scheme.vem_plus_source="{source}"',
+                               f'scheme.vem_plus_wall_vicinity="{wall_vicinity}"',
+                               f'scheme.vem_plus_diagonal="{diagonal}"'])
+    p = s.p
+    rng = np.random.default_rng(5)
+    p.p_vcs[:] = rng.normal(0.0, 50.0, p.n)
+    p.p_vem2[:] = rng.normal(0.0, 50.0, p.n)
+    old1, old2 = p.p_vcs.copy(), p.p_vem2.copy()
+    _, _, _, ref2, _, _ = _reference_sweep(s, s.dt, old1, old2, source, wall_vicinity, diagonal)
+    _, _, _, default2, _, _ = _reference_sweep(s, s.dt, old1, old2)
+    s.scheme_preinteraction(s.dt)
+    err = np.abs(p.p_vem2 - ref2).max() / np.abs(ref2).max()
+    change = np.abs(ref2 - default2).max() / np.abs(default2).max()
+    print(f"VEM+ {source}/{wall_vicinity}/{diagonal}: rel err {err:.1e}, change vs default "
+          f"{change:.2f}")
+    assert err < 1e-10
+    assert change > 1e-3
+    cat4 = (p.kind == FLUID) & (p.cat == 4)
+    assert np.any(p.p_vem2[cat4] != 0.0) == (wall_vicinity == "solve")
 
 
 def test_pressure_sweep_compressibility_limit(jittered_tank):

@@ -12,11 +12,16 @@ pressure Poisson equation with the same operator (Morris/Cummins Laplacian):
   VCS:  s_i = (rho~_i - rhoref)/(rhoref dt^2), d = 1/(rhoref c0^2 dt^2), rho~ the kernel sum
   VEM+: s_i = -<div u>^F_i / dt,               d = 1/(rho0 c0^2 dt^2)   (eq. 4, §12 option B)
 k is the time-step index: p^k is the persistent array of the previous step.
+The VEM+ design choices §12 leaves open are arguments (case keys scheme.vem_plus_*):
+vem2_source_all takes s_i from the fluid-and-wall divergence divu_all instead of <div u>^F,
+vem2_diagonal multiplies d (1 = option B, 0 = option A, the literal PPE), and
+vem2_solve_wall_vicinity solves category 4 instead of holding it at 0.
 
 Boundary conditions on the new values (§7.3): 0 for splash, free-surface and wall-vicinity
 particles (categories 0, 1, 4); free-surface vicinity (2): the new value of the nearest inner
 neighbour k* times (2h - d*)/(2h), 0 if there is none (the reference code leaves that case
-undefined); wall particles: the Shepard average of the fluid's old values p^k (0 if none).
+undefined); wall particles: the Shepard average of the fluid's old values p^k (0 if none),
+an approximation of a homogeneous Neumann condition.
 Units (2-D, per metre of span): p in Pa, a_ij and d in m/kg, s_i in 1/s^2.
 """
 import math
@@ -31,12 +36,13 @@ from .wendland import wendland_f, wendland_w
 @numba.njit(parallel=True, cache=True)
 def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef,
                    support2, c0, dt, rho0, rhoref, kernel_sum, with_vcs, with_vem2,
+                   vem2_source_all, vem2_solve_wall_vicinity, vem2_diagonal, divu_all,
                    p_vcs_old, p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
     """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the Jacobi
     sweep of p_VCS / p_VEM-II with the Dirichlet (categories 0, 1, 4) and wall conditions.
     The vicinity condition (category 2) needs the new inner values: `ppe_vicinity`."""
     d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
-    d_vem2 = 1.0 / (rho0 * c0 * c0 * dt * dt)
+    d_vem2 = vem2_diagonal / (rho0 * c0 * c0 * dt * dt)
     c2dt = c0 * c0 * dt
     for i in prange(pos.shape[0]):
         ki = kind[i]
@@ -100,8 +106,10 @@ def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_
             p_vcs_new[i] = (pa1 + src) / (a_sum + d_vcs)
         else:
             p_vcs_new[i] = 0.0
-        if with_vem2 and not dirichlet:
-            p_vem2_new[i] = (pa2 - dv / dt) / (a_sum + d_vem2)
+        dirichlet2 = c == 0 or c == 1 or (c == 4 and not vem2_solve_wall_vicinity)
+        if with_vem2 and not dirichlet2 and a_sum + d_vem2 > 0.0:
+            src2 = divu_all[i] if vem2_source_all else dv
+            p_vem2_new[i] = (pa2 - src2 / dt) / (a_sum + d_vem2)
         else:
             p_vem2_new[i] = 0.0
 

@@ -1,0 +1,114 @@
+"""The VEM / VEM+ design experiment of issue 3: how much each divergence scheme, and each
+design choice of VEM+ left open by schemes.md §12, lowers the velocity divergence of the
+inner particles (category 3) and of the free-surface / wall-vicinity particles
+(categories 1, 2, 4), against δR-SPH.
+
+    NUMBA_NUM_THREADS=1 python benchmarks/vem_variants.py circular [--dp 0.01] [--t-end 2]
+    NUMBA_NUM_THREADS=1 python benchmarks/vem_variants.py dambreak [--dp 0.04] [--t-end 1.5]
+    ... [--variants "δR-SPH,VEM-HPDC,VEM+-HPDC"]
+
+Prints one Markdown row per variant: the mean of divu_rms_inner and divu_rms_surface
+over time windows (circular: the second half of the run, after the start-up transient;
+dam break: 0-0.5 s collapse, 0.5-1.0 s impact on the far wall, 1.0 s to the end).
+Each run is a real parsph run in a temporary directory; about 30 s (circular tank,
+dp = 0.01, 2 s) or 90 s (dam break, dp = 0.04, 1.5 s) each on one idle core.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from parsph.analysis import open_run
+from parsph.config import CaseError, load_case
+from parsph.integrator import RunStopped
+from parsph.simulation import Run
+
+ROOT = Path(__file__).resolve().parent.parent
+CASES = {"circular": (ROOT / "runs" / "circular_tank.toml", 0.01, 2.0),
+         "dambreak": (ROOT / "runs" / "dambreak.toml", 0.04, 1.5)}
+
+HPDC = ["scheme.hpdc=true"]
+VEMP = ['scheme.divergence="vem+"', *HPDC]
+VARIANTS = {
+    "δR-SPH": [],
+    "HPDC": HPDC,
+    "VEM-HPDC": ['scheme.divergence="vem"', *HPDC],
+    "VEM-HPDC, no cap": ['scheme.divergence="vem"', *HPDC, "scheme.vem_threshold=0"],
+    "VEM+-HPDC": VEMP,
+    "VEM+-HPDC, no cap": [*VEMP, "scheme.vem_threshold=0"],
+    "VEM+ source F+B": [*VEMP, 'scheme.vem_plus_source="all"'],
+    "VEM+ cat 4 solved": [*VEMP, 'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ source F+B, cat 4 solved": [*VEMP, 'scheme.vem_plus_source="all"',
+                                      'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ option A": [*VEMP, 'scheme.vem_plus_diagonal="none"'],
+    "VEM+ option A, F+B, cat 4 solved": [*VEMP, 'scheme.vem_plus_diagonal="none"',
+                                         'scheme.vem_plus_source="all"',
+                                         'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ secondary only": [*VEMP, 'scheme.vem_plus_pressure="secondary"'],
+}
+
+
+def windows(case_name, t_end):
+    if case_name == "circular":
+        return [(0.5 * t_end, t_end)]
+    return [(0.0, 0.5), (0.5, 1.0), (1.0, t_end)]
+
+
+def run_variant(case_path, dp, t_end, switches, work):
+    case = load_case(case_path, [f"particles.dp={dp}", f"time.t_end={t_end}",
+                                 "output.fields_every=0.0", "output.progress_every=1e9",
+                                 *switches])
+    Run(case, work, echo=False).run()
+    return open_run(work)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog=__doc__.split("\n\n", 1)[1])
+    ap.add_argument("case", choices=sorted(CASES))
+    ap.add_argument("--dp", type=float)
+    ap.add_argument("--t-end", type=float)
+    ap.add_argument("--variants", help="comma-separated names (default: all): "
+                    + ", ".join(VARIANTS))
+    args = ap.parse_args(argv)
+    case_path, dp, t_end = CASES[args.case]
+    dp = args.dp or dp
+    t_end = args.t_end or t_end
+    names = args.variants.split(",") if args.variants else list(VARIANTS)
+    unknown = [n for n in names if n not in VARIANTS]
+    if unknown:
+        sys.exit(f"vem_variants: unknown variant(s) {', '.join(unknown)}")
+    wins = windows(args.case, t_end)
+    head = " | ".join(f"inner {a:g}-{b:g} s | surface {a:g}-{b:g} s" for a, b in wins)
+    print(f"{args.case}, dp = {dp} m, {t_end} s: mean divu_rms [1/s] (categories 3 | 1, 2, 4)")
+    print(f"| variant | {head} | lost | wall s |")
+    print("|---|" + "---|" * (2 * len(wins) + 2))
+    for name in names:
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory() as tmp:
+            try:
+                ds = run_variant(case_path, dp, t_end, VARIANTS[name], Path(tmp) / "run")
+            except CaseError as e:
+                sys.exit(f"vem_variants: {e}")
+            except RunStopped as e:        # e.g. too many particles lost
+                print(f"| {name} | stopped: {e} |", flush=True)
+                continue
+            t = ds.time.values
+            cells = []
+            for a, b in wins:
+                m = (t >= a) & (t <= b)
+                cells += [f"{float(np.mean(ds[k].values[m])):.5f}"
+                          for k in ("divu_rms_inner", "divu_rms_surface")]
+            lost = int(ds.n_lost.values[-1])
+        print(f"| {name} | " + " | ".join(cells)
+              + f" | {lost} | {time.perf_counter() - t0:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
