@@ -33,13 +33,14 @@ def snapshot(out, t):
     entries = open_fields(out)
     ts, path = min(entries, key=lambda e: abs(e[0] - t))
     with h5py.File(path, "r") as f:
-        data = {k: f[k][()] for k in ("pos", "kind", "divu", "kernel_density")}
+        data = {k: f[k][()] for k in ("pos", "kind", "category", "divu", "kernel_density")}
     fluid = data["kind"] == 0
     motion = build_motion(load_case(Path(out) / "run.toml"))
     pos = data["pos"][fluid]
     if motion.is_moving:
         pos = motion.to_tank_frame(pos, ts)
-    return ts, pos, {k: v[fluid] for k, v in data.items() if k in LABELS}
+    fields = {k: v[fluid] for k, v in data.items() if k in LABELS}
+    return ts, pos, fields, data["category"][fluid]
 
 
 def main(argv=None):
@@ -50,14 +51,15 @@ def main(argv=None):
     ap.add_argument("--times", type=float, nargs="+", required=True, help="times [s]")
     ap.add_argument("--range", type=float, nargs=2, metavar=("MIN", "MAX"),
                     help="colour scale (default: symmetric 99th percentile for divu, "
-                    "1st-99th percentile for kernel_density, over all panels)")
+                    "1st-99th percentile for kernel_density, over all panels, without the "
+                    "free-surface and splash particles, whose truncated kernels would set it)")
     args = ap.parse_args(argv)
     try:
         panels = [[(r, *snapshot(r, t)) for t in args.times] for r in args.runs]
     except (StateFileError, CaseError, OSError) as e:
         print(f"fields: error: {e}", file=sys.stderr)
         return 2
-    values = np.concatenate([p[3][args.field] for row in panels for p in row])
+    values = np.concatenate([p[3][args.field][p[4] > 1] for row in panels for p in row])
     if args.range:
         lo, hi = args.range
     elif args.field == "divu":
@@ -68,15 +70,23 @@ def main(argv=None):
     label, cmap = LABELS[args.field]
     nr, nt = len(panels), len(args.times)
     every = np.concatenate([p[2] for row in panels for p in row])
-    span = every.max(axis=0) - every.min(axis=0)
+    low, high = every.min(axis=0), every.max(axis=0)
+    pad = 0.03 * (high - low)
+    span = high - low + 2 * pad
     aspect = float(span[1] / span[0]) if span[0] > 0 else 1.0
-    fig, axes = plt.subplots(nr, nt, figsize=(3.6 * nt + 1.2, (3.6 * aspect + 0.5) * nr),
+    width = 3.6
+    fig, axes = plt.subplots(nr, nt, figsize=(width * nt + 1.2, (width * aspect + 0.5) * nr),
                              squeeze=False, constrained_layout=True)
+    # a marker about one particle spacing across, whatever the resolution (in points^2)
+    count = max(len(p[2]) for row in panels for p in row)
+    size = (0.7 * width * 72 * np.sqrt(aspect / max(count, 1))) ** 2
     for i, row in enumerate(panels):
-        for j, (run, ts, pos, fields) in enumerate(row):
+        for j, (run, ts, pos, fields, _) in enumerate(row):
             ax = axes[i, j]
-            sc = ax.scatter(pos[:, 0], pos[:, 1], c=fields[args.field], s=2, cmap=cmap,
+            sc = ax.scatter(pos[:, 0], pos[:, 1], c=fields[args.field], s=size, cmap=cmap,
                             vmin=lo, vmax=hi, linewidths=0)
+            ax.set_xlim(low[0] - pad[0], high[0] + pad[0])
+            ax.set_ylim(low[1] - pad[1], high[1] + pad[1])
             ax.set_aspect("equal")
             ax.set_title(f"{Path(run).name}, t = {ts:.2f} s", fontsize=8)
             ax.tick_params(labelsize=6)
