@@ -2,7 +2,7 @@
 E_p/E_p(0), kinetic energy and the centre elevation of several runs against time, on one
 figure, and a table of the drift at the end of each run.
 
-    python analysis/drift.py OUT [OUT ...] -o FIGDIR [--gauge centre]
+    python analysis/drift.py OUT [OUT ...] -o FIGDIR [--gauge centre] [--late 5]
 
 Writes FIGDIR/drift.png and FIGDIR/drift.md.
 """
@@ -26,6 +26,9 @@ def main(argv=None):
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for the figure and table")
     ap.add_argument("--gauge", default="centre", help="gauge for the elevation panel")
+    ap.add_argument("--late", type=float, default=5.0, metavar="SECONDS",
+                    help="window at the end of each run for the mean drift columns "
+                    "(default 5 s, about 7 forcing periods of the circular tank)")
     args = ap.parse_args(argv)
     try:
         runs = [(f"{(ds := open_run(r)).attrs.get('label', '?')} ({Path(r).name})", ds)
@@ -52,13 +55,15 @@ def main(argv=None):
     axes[-1].set_xlabel("t [s]")
     fig.tight_layout()
     fig.savefig(out / "drift.png", dpi=150)
-    lines = ["| run | t_end [s] | ΔV/V(0) | Δρ̃/ρ̃(0) | ΔE_p/E_p(0) | E_k/E_p(0) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| run | t_end [s] | ΔV/V(0) | Δρ̃/ρ̃(0) | ΔE_p/E_p(0) | E_k/E_p(0) | "
+             f"Δρ̃/ρ̃(0), last {args.late:g} s mean | ΔE_p/E_p(0), last {args.late:g} s mean |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, ds in runs:
-        d = drift(ds)
+        d = drift(ds, args.late)
         lines.append(f"| {name} | {d['t_end']:.2f} | {d['volume']:+.3e} | "
                      f"{d['kernel_density']:+.3e} | {d['potential_energy']:+.3e} | "
-                     f"{d['kinetic_energy_over_ep0']:.3e} |")
+                     f"{d['kinetic_energy_over_ep0']:.3e} | {d['kernel_density_late']:+.3e} | "
+                     f"{d['potential_energy_late']:+.3e} |")
     table = "\n".join(lines) + "\n"
     (out / "drift.md").write_text(table)
     print(table, end="")

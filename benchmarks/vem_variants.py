@@ -7,6 +7,12 @@ inner particles (category 3) and of the free-surface / wall-vicinity particles
     NUMBA_NUM_THREADS=1 python benchmarks/vem_variants.py dambreak [--dp 0.04] [--t-end 1.5]
     ... [--variants "δR-SPH,VEM-HPDC,VEM+-HPDC"]
 
+Variants: "VEM+ F+B" takes the PPE source from the fluid-and-wall divergence
+(scheme.vem_plus_source = "all"), "cat4-solved" solves the wall-vicinity particles instead
+of holding p_VEM-II = 0 there (vem_plus_wall_vicinity = "solve"), "A" is schemes.md §12
+option A (vem_plus_diagonal = "none"), "no-cap" sets vem_threshold = 0, "secondary-only"
+accelerates with p_VEM-II alone (vem_plus_pressure = "secondary").
+
 Prints one Markdown row per variant: the mean of divu_rms_inner and divu_rms_surface
 over time windows (circular: the second half of the run, after the start-up transient;
 dam break: 0-0.5 s collapse, 0.5-1.0 s impact on the far wall, 1.0 s to the end).
@@ -38,18 +44,18 @@ VARIANTS = {
     "δR-SPH": [],
     "HPDC": HPDC,
     "VEM-HPDC": ['scheme.divergence="vem"', *HPDC],
-    "VEM-HPDC, no cap": ['scheme.divergence="vem"', *HPDC, "scheme.vem_threshold=0"],
+    "VEM-HPDC no-cap": ['scheme.divergence="vem"', *HPDC, "scheme.vem_threshold=0"],
     "VEM+-HPDC": VEMP,
-    "VEM+-HPDC, no cap": [*VEMP, "scheme.vem_threshold=0"],
-    "VEM+ source F+B": [*VEMP, 'scheme.vem_plus_source="all"'],
-    "VEM+ cat 4 solved": [*VEMP, 'scheme.vem_plus_wall_vicinity="solve"'],
-    "VEM+ source F+B, cat 4 solved": [*VEMP, 'scheme.vem_plus_source="all"',
-                                      'scheme.vem_plus_wall_vicinity="solve"'],
-    "VEM+ option A": [*VEMP, 'scheme.vem_plus_diagonal="none"'],
-    "VEM+ option A, F+B, cat 4 solved": [*VEMP, 'scheme.vem_plus_diagonal="none"',
-                                         'scheme.vem_plus_source="all"',
-                                         'scheme.vem_plus_wall_vicinity="solve"'],
-    "VEM+ secondary only": [*VEMP, 'scheme.vem_plus_pressure="secondary"'],
+    "VEM+-HPDC no-cap": [*VEMP, "scheme.vem_threshold=0"],
+    "VEM+ F+B": [*VEMP, 'scheme.vem_plus_source="all"'],
+    "VEM+ cat4-solved": [*VEMP, 'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ F+B cat4-solved": [*VEMP, 'scheme.vem_plus_source="all"',
+                             'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ A": [*VEMP, 'scheme.vem_plus_diagonal="none"'],
+    "VEM+ A F+B cat4-solved": [*VEMP, 'scheme.vem_plus_diagonal="none"',
+                               'scheme.vem_plus_source="all"',
+                               'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ secondary-only": [*VEMP, 'scheme.vem_plus_pressure="secondary"'],
 }
 
 

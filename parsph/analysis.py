@@ -167,16 +167,23 @@ def impact_peaks(time, pressure, around, half_window=0.25):
     return out
 
 
-def drift(ds: xr.Dataset) -> dict:
+def drift(ds: xr.Dataset, late_window=5.0) -> dict:
     """Relative change from the first to the last row of the drift diagnostics:
-    volume, kernel-sum density mean, potential and kinetic energy (E/E_p(0))."""
+    volume, kernel-sum density mean, potential and kinetic energy (E/E_p(0)); and, since
+    the sloshing makes E_p oscillate by a few per cent, the same changes of the means over
+    the last `late_window` seconds (keys ending in _late)."""
     first, last = ds.isel(time=0), ds.isel(time=-1)
+    late = ds.sel(time=slice(float(ds.time[-1]) - late_window, None)).mean("time")
     ep0 = float(first.potential_energy)
     return {"t_end": float(ds.time[-1]),
             "volume": float(last.volume / first.volume - 1.0),
             "kernel_density": float(last.kernel_density_mean / first.kernel_density_mean - 1.0),
             "potential_energy": float(last.potential_energy / ep0 - 1.0),
-            "kinetic_energy_over_ep0": float(last.kinetic_energy / ep0)}
+            "kinetic_energy_over_ep0": float(last.kinetic_energy / ep0),
+            "late_window": float(late_window),
+            "kernel_density_late": float(late.kernel_density_mean
+                                         / first.kernel_density_mean - 1.0),
+            "potential_energy_late": float(late.potential_energy / ep0 - 1.0)}
 
 
 def checkpoint_diagnostics(out_dir) -> xr.Dataset:

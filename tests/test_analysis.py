@@ -51,6 +51,12 @@ def test_drift_of_known_series():
     assert d["kernel_density"] == pytest.approx(-0.023, rel=1e-12)
     assert d["potential_energy"] == pytest.approx(0.8, rel=1e-12)
     assert d["kinetic_energy_over_ep0"] == pytest.approx(0.05, rel=1e-12)
+    # means over the last 5 s (45-50 s, 51 samples): the linear drifts at t = 47.5 s
+    assert d["kernel_density_late"] == pytest.approx(-0.023 * 47.5 / 50, rel=1e-12)
+    assert d["potential_energy_late"] == pytest.approx(0.8 * 47.5 / 50, rel=1e-12)
+    # an oscillation of whole periods in the window leaves the late mean alone
+    ds["potential_energy"] = ds.potential_energy + 0.3 * np.sin(2 * np.pi * t / 0.5)
+    assert drift(ds)["potential_energy_late"] == pytest.approx(0.8 * 47.5 / 50, abs=1e-12)
 
 
 @pytest.fixture(scope="module")
