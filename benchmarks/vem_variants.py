@@ -3,8 +3,8 @@ design choice of VEM+ left open by schemes.md §12, lowers the velocity divergen
 inner particles (category 3) and of the free-surface / wall-vicinity particles
 (categories 1, 2, 4), against δR-SPH.
 
-    NUMBA_NUM_THREADS=1 python benchmarks/vem_variants.py circular [--dp 0.01] [--t-end 2]
-    NUMBA_NUM_THREADS=1 python benchmarks/vem_variants.py dambreak [--dp 0.04] [--t-end 1.5]
+    python benchmarks/vem_variants.py circular [--dp 0.01] [--t-end 2]
+    python benchmarks/vem_variants.py dambreak [--dp 0.04] [--t-end 1.5]
     ... [--variants "δR-SPH,VEM-HPDC,VEM+-HPDC"]
 
 Variants: "VEM+ F+B" takes the PPE source from the fluid-and-wall divergence
@@ -22,17 +22,21 @@ dp = 0.01, 2 s) or 90 s (dam break, dp = 0.04, 1.5 s) each on one idle core.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# runs of ~750 particles gain nothing from threads; one thread unless the caller says
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
-from parsph.analysis import open_run
-from parsph.config import CaseError, load_case
-from parsph.integrator import RunStopped
-from parsph.simulation import Run
+import numpy as np  # noqa: E402
+
+from parsph.analysis import open_run  # noqa: E402
+from parsph.config import CaseError, load_case  # noqa: E402
+from parsph.integrator import RunStopped  # noqa: E402
+from parsph.simulation import Run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 CASES = {"circular": (ROOT / "runs" / "circular_tank.toml", 0.01, 2.0),
@@ -52,6 +56,7 @@ VARIANTS = {
     "VEM+ F+B cat4-solved": [*VEMP, 'scheme.vem_plus_source="all"',
                              'scheme.vem_plus_wall_vicinity="solve"'],
     "VEM+ A": [*VEMP, 'scheme.vem_plus_diagonal="none"'],
+    "VEM+ A no-cap": [*VEMP, 'scheme.vem_plus_diagonal="none"', "scheme.vem_threshold=0"],
     "VEM+ A F+B cat4-solved": [*VEMP, 'scheme.vem_plus_diagonal="none"',
                                'scheme.vem_plus_source="all"',
                                'scheme.vem_plus_wall_vicinity="solve"'],
@@ -60,8 +65,10 @@ VARIANTS = {
 
 
 def windows(case_name, t_end):
+    """(start, end) of each averaging window [s]. The circular tank's window is the
+    second half of the rows, as in tests/test_schemes.py: (0.5, None), a fraction."""
     if case_name == "circular":
-        return [(0.5 * t_end, t_end)]
+        return [(0.5, None)]
     return [(0.0, 0.5), (0.5, 1.0), (1.0, t_end)]
 
 
@@ -91,7 +98,9 @@ def main(argv=None):
     if unknown:
         sys.exit(f"vem_variants: unknown variant(s) {', '.join(unknown)}")
     wins = windows(args.case, t_end)
-    head = " | ".join(f"inner {a:g}-{b:g} s | surface {a:g}-{b:g} s" for a, b in wins)
+    def span(a, b):
+        return f"{a * t_end:g}-{t_end:g} s" if args.case == "circular" else f"{a:g}-{b:g} s"
+    head = " | ".join(f"inner {span(a, b)} | surface {span(a, b)}" for a, b in wins)
     print(f"{args.case}, dp = {dp} m, {t_end} s: mean divu_rms [1/s] (categories 3 | 1, 2, 4)")
     print(f"| variant | {head} | lost | wall s |")
     print("|---|" + "---|" * (2 * len(wins) + 2))
@@ -108,7 +117,10 @@ def main(argv=None):
             t = ds.time.values
             cells = []
             for a, b in wins:
-                m = (t >= a) & (t <= b)
+                if args.case == "circular":
+                    m = t >= a * t[-1]
+                else:
+                    m = (t >= a) & (t <= b)
                 cells += [f"{float(np.mean(ds[k].values[m])):.5f}"
                           for k in ("divu_rms_inner", "divu_rms_surface")]
             lost = int(ds.n_lost.values[-1])

@@ -150,7 +150,7 @@ def test_vem_hpdc_lowers_interior_divergence(circular):
     assert b["divu_rms_inner"] < 0.985 * a["divu_rms_inner"]
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12 (fluid-only divergence, Dirichlet p_VEM-II at the surface); open finding of issue 3, see its note")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
 def test_vem_hpdc_lowers_divu_rms(circular):
     # The paper's claim (benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
     # Required: by more than 3 %. Measured: 1.008 x δR-SPH (1.004 with cfl = 0.2001), the
@@ -167,7 +167,7 @@ def test_vem_hpdc_lowers_divu_rms(circular):
     assert ratio < 0.97, f"VEM-HPDC divu_rms = {ratio:.3f} x δR-SPH: no reduction"
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12 (fluid-only divergence, Dirichlet p_VEM-II at the surface); open finding of issue 3, see its note")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
 def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
     # The paper's claim: VEM+-HPDC lowers divu_rms against δR-SPH, and removes the
     # divergence noise that VEM-HPDC leaves near the free surface and the walls
