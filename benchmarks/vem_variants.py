@@ -65,11 +65,12 @@ VARIANTS = {
 
 
 def windows(case_name, t_end):
-    """(start, end) of each averaging window [s]. The circular tank's window is the
-    second half of the rows, as in tests/test_schemes.py: (0.5, None), a fraction."""
+    """[(label, rows(t) -> mask)] of the averaging windows. The circular tank's is the
+    second half of the rows, t >= t[-1] / 2, exactly as in tests/test_schemes.py."""
     if case_name == "circular":
-        return [(0.5, None)]
-    return [(0.0, 0.5), (0.5, 1.0), (1.0, t_end)]
+        return [(f"{0.5 * t_end:g}-{t_end:g} s", lambda t: t >= 0.5 * t[-1])]
+    return [(f"{lo:g}-{hi:g} s", lambda t, lo=lo, hi=hi: (t >= lo) & (t <= hi))
+            for lo, hi in ((0.0, 0.5), (0.5, 1.0), (1.0, t_end))]
 
 
 def run_variant(case_path, dp, t_end, switches, work):
@@ -98,9 +99,7 @@ def main(argv=None):
     if unknown:
         sys.exit(f"vem_variants: unknown variant(s) {', '.join(unknown)}")
     wins = windows(args.case, t_end)
-    def span(a, b):
-        return f"{a * t_end:g}-{t_end:g} s" if args.case == "circular" else f"{a:g}-{b:g} s"
-    head = " | ".join(f"inner {span(a, b)} | surface {span(a, b)}" for a, b in wins)
+    head = " | ".join(f"inner {label} | surface {label}" for label, _ in wins)
     print(f"{args.case}, dp = {dp} m, {t_end} s: mean divu_rms [1/s] (categories 3 | 1, 2, 4)")
     print(f"| variant | {head} | lost | wall s |")
     print("|---|" + "---|" * (2 * len(wins) + 2))
@@ -116,11 +115,8 @@ def main(argv=None):
                 continue
             t = ds.time.values
             cells = []
-            for a, b in wins:
-                if args.case == "circular":
-                    m = t >= a * t[-1]
-                else:
-                    m = (t >= a) & (t <= b)
+            for _, rows in wins:
+                m = rows(t)
                 cells += [f"{float(np.mean(ds[k].values[m])):.5f}"
                           for k in ("divu_rms_inner", "divu_rms_surface")]
             lost = int(ds.n_lost.values[-1])

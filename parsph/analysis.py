@@ -180,7 +180,6 @@ def drift(ds: xr.Dataset, late_window=5.0) -> dict:
             "kernel_density": float(last.kernel_density_mean / first.kernel_density_mean - 1.0),
             "potential_energy": float(last.potential_energy / ep0 - 1.0),
             "kinetic_energy_over_ep0": float(last.kinetic_energy / ep0),
-            "late_window": float(late_window),
             "kernel_density_late": float(late.kernel_density_mean
                                          / first.kernel_density_mean - 1.0),
             "potential_energy_late": float(late.potential_energy / ep0 - 1.0)}

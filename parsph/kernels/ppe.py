@@ -39,7 +39,9 @@ def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_
                    vem2_source_all, vem2_solve_wall_vicinity, vem2_diagonal, divu_all,
                    p_vcs_old, p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
     """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the Jacobi
-    sweep of p_VCS / p_VEM-II with the Dirichlet (categories 0, 1, 4) and wall conditions.
+    sweep of p_VCS / p_VEM-II with the Dirichlet (categories 0, 1, 4; for p_VEM-II category 4
+    only unless vem2_solve_wall_vicinity) and wall conditions; a particle without
+    neighbours under option A (zero diagonal) keeps p_VEM-II = 0.
     The vicinity condition (category 2) needs the new inner values: `ppe_vicinity`."""
     d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
     d_vem2 = vem2_diagonal / (rho0 * c0 * c0 * dt * dt)
