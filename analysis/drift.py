@@ -1,10 +1,11 @@
 """Long-run drift (the paper's Fig. 5): volume, kernel-sum density mean, potential energy
 E_p/E_p(0), kinetic energy and the centre elevation of several runs against time, on one
-figure, and a table of the drift at the end of each run.
+figure, a table of the drift at the end of each run, and a table of means over
+consecutive windows (the sloshing makes E_p oscillate, so end points alone mislead).
 
-    python analysis/drift.py OUT [OUT ...] -o FIGDIR [--gauge centre] [--late 5]
+    python analysis/drift.py OUT [OUT ...] -o FIGDIR [--gauge centre] [--late 5] [--window 5]
 
-Writes FIGDIR/drift.png and FIGDIR/drift.md.
+Writes FIGDIR/drift.png, FIGDIR/drift.md and FIGDIR/drift_windows.md.
 """
 from __future__ import annotations
 
@@ -17,19 +18,24 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import drift, open_run  # noqa: E402
+from parsph.analysis import drift, open_run, window_stats  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for the figure and table")
     ap.add_argument("--gauge", default="centre", help="gauge for the elevation panel")
     ap.add_argument("--late", type=float, default=5.0, metavar="SECONDS",
                     help="window at the end of each run for the mean drift columns "
                     "(default 5 s, about 7 forcing periods of the circular tank)")
+    ap.add_argument("--window", type=float, default=5.0, metavar="SECONDS",
+                    help="length of the consecutive windows of drift_windows.md (default 5 s)")
     args = ap.parse_args(argv)
+    if args.window <= 0 or args.late <= 0:
+        print("drift: error: --window and --late must be positive", file=sys.stderr)
+        return 2
     try:
         runs = [(f"{(ds := open_run(r)).attrs.get('label', '?')} ({Path(r).name})", ds)
                 for r in args.runs]
@@ -67,8 +73,21 @@ def main(argv=None):
     table = "\n".join(lines) + "\n"
     (out / "drift.md").write_text(table)
     print(table, end="")
-    print(f"wrote {out / 'drift.png'} and {out / 'drift.md'}")
+    (out / "drift_windows.md").write_text(windows_table(runs, args.window))
+    print(f"wrote {out / 'drift.png'}, {out / 'drift.md'} and {out / 'drift_windows.md'}")
     return 0
+
+
+def windows_table(runs, window):
+    lines = ["| run | window [s] | mean ρ̃/ρref | min ρ̃/ρref | max ρ̃/ρref | mean E_p/E_p(0) | "
+             "mean centre elevation [m] |", "|---|---|---|---|---|---|---|"]
+    for name, ds in runs:
+        for w in window_stats(ds, window):
+            lines.append(f"| {name} | {w['start']:.2f}-{w['end']:.2f} | "
+                         f"{w['kernel_density_mean']:.5f} | {w['kernel_density_min']:.5f} | "
+                         f"{w['kernel_density_max']:.5f} | {w['potential_energy_mean']:.4f} | "
+                         f"{w['elevation_centre_mean']:.4f} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -29,22 +29,24 @@ LABELS = {"divu": ("⟨∇·u⟩ [1/s]", "RdBu_r"), "kernel_density": ("ρ̃ / �
 
 
 def snapshot(out, t):
-    """(time, tank-frame positions, field arrays) of the fluid in the snapshot nearest t."""
+    """(time, tank-frame positions, field arrays, categories) of the fluid in the snapshot
+    nearest t; the fields are the mapped ones (LABELS) and the continuity density rho."""
     entries = open_fields(out)
     ts, path = min(entries, key=lambda e: abs(e[0] - t))
     with h5py.File(path, "r") as f:
-        data = {k: f[k][()] for k in ("pos", "kind", "category", "divu", "kernel_density")}
+        data = {k: f[k][()] for k in ("pos", "kind", "category", "divu", "kernel_density",
+                                      "rho")}
     fluid = data["kind"] == 0
     motion = build_motion(load_case(Path(out) / "run.toml"))
     pos = data["pos"][fluid]
     if motion.is_moving:
         pos = motion.to_tank_frame(pos, ts)
-    fields = {k: v[fluid] for k, v in data.items() if k in LABELS}
+    fields = {k: v[fluid] for k, v in data.items() if k in (*LABELS, "rho")}
     return ts, pos, fields, data["category"][fluid]
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for the figure")
     ap.add_argument("--field", choices=sorted(LABELS), default="divu")

@@ -19,7 +19,7 @@ from parsph.io.state import StateFileError  # noqa: E402
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for the figures")
     args = ap.parse_args(argv)

@@ -5,8 +5,8 @@ experiment (the paper's Fig. 2), with each impact's peak time and value.
         [--experiment runs/data/SPHERIC10_lateral_water_pressure_sorted.csv]
 
 Writes FIGDIR/pressure.png and FIGDIR/pressure_peaks.md (a Markdown table: for each run and
-each of the four impacts, the peak time and its offset from the experiment's, and the peak
-value against the experiment's representative run).
+each of the four impacts, the peak time, its offset from the experiment's and whether it is
+within ±0.05 s, and the peak value against the experiment's representative run).
 """
 from __future__ import annotations
 
@@ -23,6 +23,8 @@ from parsph.analysis import SPHERIC10_IMPACTS, impact_peaks, open_run, read_pres
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+#: the issue's acceptance window for an impact's peak time against the experiment's [s]
+TIME_TOLERANCE = 0.05
 EXPERIMENT = ROOT / "runs" / "data" / "SPHERIC10_lateral_water_pressure_sorted.csv"
 
 
@@ -31,17 +33,18 @@ def label_of(ds, out):
 
 
 def peaks_table(rows):
-    lines = ["| run | impact | t exp [s] | t run [s] | Δt [s] | p exp [kPa] | p run [kPa] | "
-             "p run / p exp |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | impact | t exp [s] | t run [s] | Δt [s] | within ±0.05 s | p exp [kPa] | "
+             "p run [kPa] | p run / p exp |", "|---|---|---|---|---|---|---|---|---|"]
     for name, peaks in rows:
         for k, ((te, pe), (tr, pr)) in enumerate(zip(SPHERIC10_IMPACTS, peaks), 1):
-            lines.append(f"| {name} | {k} | {te:.3f} | {tr:.3f} | {tr - te:+.3f} | "
+            within = "yes" if abs(tr - te) <= TIME_TOLERANCE else "no"   # nan: "no"
+            lines.append(f"| {name} | {k} | {te:.3f} | {tr:.3f} | {tr - te:+.3f} | {within} | "
                          f"{pe / 1e3:.2f} | {pr / 1e3:.2f} | {pr / pe:.2f} |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for the figure and table")
     ap.add_argument("--probe", default="sensor1", help="probe name in the case (default "
@@ -63,20 +66,34 @@ def main(argv=None):
             return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(t_exp, p_exp / 1e3, color="0.6", lw=0.8, label="experiment (representative run)")
+    # the whole record on top, and each impact zoomed below it: the peaks last ~20 ms
+    fig = plt.figure(figsize=(11, 6.5))
+    grid = fig.add_gridspec(2, len(SPHERIC10_IMPACTS), height_ratios=(1.2, 1))
+    ax = fig.add_subplot(grid[0, :])
+    zooms = [fig.add_subplot(grid[1, k]) for k in range(len(SPHERIC10_IMPACTS))]
     rows = []
+    for axis in (ax, *zooms):
+        axis.plot(t_exp, p_exp / 1e3, color="0.6", lw=0.8,
+                  label="experiment (representative run)")
     for r, ds in runs:
         t, p = ds.time.values, ds[var].values
-        ax.plot(t, p / 1e3, lw=0.9, label=label_of(ds, r))
+        for axis in (ax, *zooms):
+            axis.plot(t, p / 1e3, lw=0.9, label=label_of(ds, r))
         rows.append((label_of(ds, r), impact_peaks(t, p, [te for te, _ in SPHERIC10_IMPACTS])))
-    for te, pe in SPHERIC10_IMPACTS:
-        ax.plot(te, pe / 1e3, "kv", ms=5)
+    for k, (te, pe) in enumerate(SPHERIC10_IMPACTS):
+        for axis in (ax, zooms[k]):
+            axis.plot(te, pe / 1e3, "kv", ms=5)
+        zooms[k].axvspan(te - TIME_TOLERANCE, te + TIME_TOLERANCE, color="0.9", zorder=0)
+        zooms[k].set_xlim(te - 0.3, te + 0.3)
+        zooms[k].set_title(f"impact {k + 1}", fontsize=9)
+        zooms[k].set_xlabel("t [s]")
+    zooms[0].set_ylabel("p [kPa]")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("p [kPa]")
     ax.set_xlim(0, max(float(ds.time[-1]) for _, ds in runs))
     ax.legend(fontsize=8)
-    ax.set_title("SPHERIC Test 10, Sensor 1 (left wall, z = 0.093 m)")
+    ax.set_title("SPHERIC Test 10, Sensor 1 (left wall, z = 0.093 m); below: each impact, "
+                 "grey band ±0.05 s")
     fig.tight_layout()
     fig.savefig(out / "pressure.png", dpi=150)
     table = peaks_table(rows)

@@ -31,7 +31,7 @@ def run_line(out):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
     ap.add_argument("-o", "--out", required=True, help="directory for report.md and figures")
     ap.add_argument("--divu-times", type=float, nargs="*", default=[])
@@ -48,7 +48,9 @@ def main(argv=None):
            "|---|---|---|---|---|", *[l for l, _ in lines], ""]
     if drift.main([*args.runs, "-o", str(out)]) != 0:
         return 2
-    doc += ["## Drift", "", "![drift](drift.png)", "", (out / "drift.md").read_text(), ""]
+    doc += ["## Drift", "", "![drift](drift.png)", "", (out / "drift.md").read_text(), "",
+            "Means over consecutive 5 s windows:", "", (out / "drift_windows.md").read_text(),
+            ""]
     with_probe = [r for r, (_, ds) in zip(args.runs, lines) if "pressure_sensor1" in ds]
     if with_probe:
         if pressure.main([*with_probe, "-o", str(out)]) != 0:

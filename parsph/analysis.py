@@ -17,6 +17,7 @@ from .io.state import StateFileError
 from .io.timeseries import _read_timeseries
 
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
+           "window_stats", "nearest_neighbour_distance",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
            "INTEGER_VARIABLES"]
 
@@ -183,6 +184,48 @@ def drift(ds: xr.Dataset, late_window=5.0) -> dict:
             "kernel_density_late": float(late.kernel_density_mean
                                          / first.kernel_density_mean - 1.0),
             "potential_energy_late": float(late.potential_energy / ep0 - 1.0)}
+
+
+def window_stats(ds: xr.Dataset, window=5.0) -> list[dict]:
+    """The drift diagnostics over consecutive windows [0, w), [w, 2w), ... of `window` s
+    (the last one ends at the run's last row: shorter, or a little longer where the run
+    ends just past a window edge): the mean, minimum and
+    maximum of the inner kernel-sum density ratio ρ̃/ρref, the mean of E_p/E_p(0) and,
+    where the run has the centre gauge, the mean centre elevation [m]. Means over whole
+    sloshing periods take out the oscillation that end points keep."""
+    t = ds.time.values
+    ep = ds.potential_energy.values / float(ds.potential_energy[0])
+    kd = ds.kernel_density_mean.values
+    elev = ds.elevation_centre.values if "elevation_centre" in ds else None
+    starts = list(np.arange(0.0, t[-1], window))
+    if len(starts) > 1 and t[-1] - starts[-1] < 0.01 * window:
+        starts.pop()        # a run that ends just past a window edge: no one-row window
+    rows = []
+    for k, start in enumerate(starts):
+        last = k == len(starts) - 1
+        end = float(t[-1]) if last else start + window
+        m = (t >= start) & ((t < end) | (last & (t <= end)))
+        rows.append({"start": float(start), "end": float(end),
+                     "kernel_density_mean": float(kd[m].mean()),
+                     "kernel_density_min": float(kd[m].min()),
+                     "kernel_density_max": float(kd[m].max()),
+                     "potential_energy_mean": float(ep[m].mean()),
+                     "elevation_centre_mean": float(elev[m].mean()) if elev is not None
+                     else float("nan")})
+    return rows
+
+
+def nearest_neighbour_distance(pos, chunk=1024):
+    """Distance [m] from each point of `pos` (n, dim) to its nearest other point (inf for
+    a single point): a measure of how the particles are arranged that the kernel sum mixes
+    with their number density. Brute force in row chunks (n = 10^4 takes a second)."""
+    pos = np.asarray(pos, dtype=float)
+    out = np.full(len(pos), np.inf)
+    for a in range(0, len(pos), chunk):
+        d2 = ((pos[a:a + chunk, None, :] - pos[None, :, :]) ** 2).sum(axis=-1)
+        d2[np.arange(len(d2)), np.arange(a, a + len(d2))] = np.inf
+        out[a:a + chunk] = np.sqrt(d2.min(axis=1))
+    return out
 
 
 def checkpoint_diagnostics(out_dir) -> xr.Dataset:

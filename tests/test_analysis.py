@@ -10,7 +10,8 @@ import pytest
 import xarray as xr
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
-                             open_checkpoints, open_run, read_pressure_csv)
+                             nearest_neighbour_distance, open_checkpoints, open_run,
+                             read_pressure_csv, window_stats)
 from parsph.config import load_case
 from parsph.simulation import Run
 
@@ -59,6 +60,45 @@ def test_drift_of_known_series():
     assert drift(ds)["potential_energy_late"] == pytest.approx(0.8 * 47.5 / 50, abs=1e-12)
 
 
+def test_window_stats_of_known_series():
+    # 0.01 s samples over [0, 12): windows [0, 5), [5, 10) of 500 samples and [10, 11.99]
+    t = np.arange(1200) * 0.01
+    ds = xr.Dataset({"kernel_density_mean": ("time", 1.0 - 1e-3 * t),
+                     "potential_energy": ("time", 4.0 * (1 + 0.2 * np.sin(2 * np.pi * t))),
+                     "elevation_centre": ("time", 0.15 + 0 * t)}, coords={"time": t})
+    rows = window_stats(ds, 5.0)
+    assert [(r["start"], r["end"]) for r in rows] == [(0.0, 5.0), (5.0, 10.0), (10.0, 11.99)]
+    second = rows[1]
+    assert second["kernel_density_mean"] == pytest.approx(1.0 - 1e-3 * 7.495, rel=1e-12)
+    assert second["kernel_density_min"] == pytest.approx(1.0 - 1e-3 * 9.99, rel=1e-12)
+    assert second["kernel_density_max"] == pytest.approx(1.0 - 1e-3 * 5.0, rel=1e-12)
+    # five whole periods in a window: the oscillation of E_p averages out
+    assert second["potential_energy_mean"] == pytest.approx(1.0, abs=1e-12)
+    assert rows[2]["elevation_centre_mean"] == pytest.approx(0.15, rel=1e-12)
+    assert rows[2]["kernel_density_min"] == pytest.approx(1.0 - 1e-3 * 11.99, rel=1e-12)
+    # a run ending just past a window edge (10.00001 s) gets no one-row window
+    ds2 = ds.isel(time=slice(0, 1001)).assign_coords(time=np.append(t[:1000], 10.00001))
+    assert [(r["start"], r["end"]) for r in window_stats(ds2, 5.0)] == [(0.0, 5.0),
+                                                                        (5.0, 10.00001)]
+
+
+def test_nearest_neighbour_distance_of_lattices():
+    rng = np.random.default_rng(3)
+    i, j = np.meshgrid(np.arange(30), np.arange(40), indexing="ij")
+    square = 0.005 * np.stack([i.ravel(), j.ravel()], axis=1)
+    hexagonal = 0.004 * np.stack([i.ravel() + 0.5 * (j.ravel() % 2),
+                                  np.sqrt(3) / 2 * j.ravel()], axis=1)
+    for pos, spacing in ((square, 0.005), (hexagonal, 0.004)):
+        order = rng.permutation(len(pos))           # chunk edges must not matter
+        d = nearest_neighbour_distance(pos[order], chunk=97)
+        np.testing.assert_allclose(d, spacing, rtol=1e-12)
+    moved = square.copy()
+    moved[5] = moved[6] + [0.0, 0.001]              # one pair 1 mm apart
+    d = nearest_neighbour_distance(moved)
+    assert d[5] == pytest.approx(0.001, rel=1e-9) and d[6] == pytest.approx(0.001, rel=1e-9)
+    assert nearest_neighbour_distance(square[:1])[0] == np.inf
+
+
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
     """SPHERIC Test 10 at dp = 7.5 mm (runs/demo.toml), 300 steps, every scheme on, with
@@ -91,7 +131,7 @@ def test_checkpoints_through_xarray_match_the_time_series(short_run):
 
 def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     for script, outputs in (("pressure.py", ["pressure.png", "pressure_peaks.md"]),
-                            ("drift.py", ["drift.png", "drift.md"])):
+                            ("drift.py", ["drift.png", "drift.md", "drift_windows.md"])):
         res = subprocess.run([sys.executable, str(ROOT / "analysis" / script), str(short_run),
                               "-o", str(tmp_path)], capture_output=True, text=True,
                              timeout=120)
@@ -105,6 +145,14 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
                              text=True, timeout=120)
         assert res.returncode == 0, res.stderr
         assert (tmp_path / f"fields_{field}.png").stat().st_size > 0
+    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "arrangement.py"),
+                          str(short_run), "-o", str(tmp_path), "--times", "0", "0.04"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    rows = (tmp_path / "arrangement.md").read_text().splitlines()[2:]
+    # t = 0 is the initial square lattice: every inner nearest neighbour 1 dp away
+    assert len(rows) == 2 and "| 0.00 |" in rows[0]
+    assert [float(x) for x in rows[0].split("|")[4:7]] == [1.0, 1.0, 1.0]
     rep = tmp_path / "report"
     res = subprocess.run([sys.executable, str(ROOT / "analysis" / "report.py"), str(short_run),
                           "-o", str(rep), "--divu-times", "0.02", "--density-times", "0.04"],
