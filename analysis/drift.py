@@ -80,13 +80,15 @@ def main(argv=None):
 
 def windows_table(runs, window):
     lines = ["| run | window [s] | mean ρ̃/ρref | min ρ̃/ρref | max ρ̃/ρref | mean E_p/E_p(0) | "
-             "mean centre elevation [m] |", "|---|---|---|---|---|---|---|"]
+             "mean centre elevation [m] | mean rms ⟨∇·u⟩ inner [1/s] | "
+             "mean rms ⟨∇·u⟩ surface [1/s] |", "|---|---|---|---|---|---|---|---|---|"]
     for name, ds in runs:
         for w in window_stats(ds, window):
             lines.append(f"| {name} | {w['start']:.2f}-{w['end']:.2f} | "
                          f"{w['kernel_density_mean']:.5f} | {w['kernel_density_min']:.5f} | "
                          f"{w['kernel_density_max']:.5f} | {w['potential_energy_mean']:.4f} | "
-                         f"{w['elevation_centre_mean']:.4f} |")
+                         f"{w['elevation_centre_mean']:.4f} | {w['divu_rms_inner_mean']:.5f} | "
+                         f"{w['divu_rms_surface_mean']:.5f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -3,10 +3,16 @@ experiment (the paper's Fig. 2), with each impact's peak time and value.
 
     python analysis/pressure.py OUT [OUT ...] -o FIGDIR [--probe sensor1]
         [--experiment runs/data/SPHERIC10_lateral_water_pressure_sorted.csv]
+        [--sample-every 0.01]
 
 Writes FIGDIR/pressure.png and FIGDIR/pressure_peaks.md (a Markdown table: for each run and
 each of the four impacts, the peak time, its offset from the experiment's and whether it is
-within ±0.05 s, and the peak value against the experiment's representative run).
+within ±0.05 s, and the peak value against the experiment's representative run) and
+FIGDIR/pressure_ringing.md (the rms and period of the pressure oscillation from 0.05 to
+0.30 s after each impact, run and experiment, the slow sloshing load taken out). With
+--sample-every DT also FIGDIR/pressure_peaks_sampled.md: the peak values the run's record
+would show if it had been written only every DT s, at four sampling phases (0, DT/4, DT/2,
+3DT/4): an impact pulse of a few milliseconds is caught or missed by a coarse output.
 """
 from __future__ import annotations
 
@@ -19,7 +25,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import SPHERIC10_IMPACTS, impact_peaks, open_run, read_pressure_csv  # noqa: E402
+from parsph.analysis import (SPHERIC10_IMPACTS, impact_peaks, open_run, read_pressure_csv,
+                             ringing, sample_rows)  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -43,6 +50,46 @@ def peaks_table(rows):
     return "\n".join(lines) + "\n"
 
 
+#: the window after each impact's experimental time in which the ringing is measured [s]
+RINGING_WINDOW = (0.05, 0.30)
+PHASES = (0.0, 0.25, 0.5, 0.75)      # sampling phases, in units of the coarse interval
+
+
+def ringing_table(runs, var, t_exp, p_exp):
+    a, b = RINGING_WINDOW
+    lines = [f"Pressure oscillation {a:g}-{b:g} s after each impact (rms about a cubic fit in "
+             "time; dominant period of its spectrum):", "",
+             "| run | impact | rms [kPa] | period [ms] |", "|---|---|---|---|"]
+    series = [("experiment", t_exp, p_exp)] + [(label_of(ds, r), ds.time.values,
+                                                 ds[var].values) for r, ds in runs]
+    for name, t, p in series:
+        for k, (te, _) in enumerate(SPHERIC10_IMPACTS, 1):
+            rms, period = ringing(t, p, te + a, te + b)
+            lines.append(f"| {name} | {k} | {rms / 1e3:.2f} | {period * 1e3:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def sampled_peaks_table(runs, var, every):
+    impacts = [te for te, _ in SPHERIC10_IMPACTS]
+    head = " | ".join(f"phase {f:g}·Δ" for f in PHASES)
+    lines = [f"Peak / experiment's peak with the record sampled every Δ = {every:g} s:", "",
+             f"| run | impact | p exp [kPa] | {head} | min-max |",
+             "|---|---|---|" + "---|" * len(PHASES) + "---|"]
+    for r, ds in runs:
+        t, p = ds.time.values, ds[var].values
+        ratios = []
+        for f in PHASES:
+            idx = sample_rows(t, every, f * every)
+            ratios.append([pk / pe for (_, pk), (_, pe)
+                           in zip(impact_peaks(t[idx], p[idx], impacts), SPHERIC10_IMPACTS)])
+        for k, (_, pe) in enumerate(SPHERIC10_IMPACTS):
+            row = [ratio[k] for ratio in ratios]
+            lines.append(f"| {label_of(ds, r)} | {k + 1} | {pe / 1e3:.2f} | "
+                         + " | ".join(f"{x:.2f}" for x in row)
+                         + f" | {min(row):.2f}-{max(row):.2f} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run output directories")
@@ -50,7 +97,13 @@ def main(argv=None):
     ap.add_argument("--probe", default="sensor1", help="probe name in the case (default "
                     "sensor1: pressure_sensor1 in the time series)")
     ap.add_argument("--experiment", default=str(EXPERIMENT), help="t,p CSV of the experiment")
+    ap.add_argument("--sample-every", type=float, metavar="DT",
+                    help="also tabulate the peaks of the record sampled every DT s "
+                    "(e.g. 0.01, the reference code's output interval)")
     args = ap.parse_args(argv)
+    if args.sample_every is not None and args.sample_every <= 0:
+        print("pressure: error: --sample-every must be positive", file=sys.stderr)
+        return 2
     try:
         runs = [(r, open_run(r)) for r in args.runs]
         t_exp, p_exp = read_pressure_csv(args.experiment)
@@ -99,6 +152,13 @@ def main(argv=None):
     table = peaks_table(rows)
     (out / "pressure_peaks.md").write_text(table)
     print(table, end="")
+    rings = ringing_table(runs, var, t_exp, p_exp)
+    (out / "pressure_ringing.md").write_text(rings)
+    print(rings, end="")
+    if args.sample_every is not None:
+        sampled = sampled_peaks_table(runs, var, args.sample_every)
+        (out / "pressure_peaks_sampled.md").write_text(sampled)
+        print(sampled, end="")
     print(f"wrote {out / 'pressure.png'} and {out / 'pressure_peaks.md'}")
     return 0
 

@@ -2,7 +2,7 @@
 the Sensor 1 pressure figure and peak table (runs that have the probe), and field maps.
 
     python analysis/report.py OUT [OUT ...] -o REPORTDIR [--divu-times 2.8 6.7 9.5]
-        [--density-times 1.5 7.4 11.3]
+        [--density-times 1.5 7.4 11.3] [--sample-every 0.01]
 
 Writes REPORTDIR/report.md with its figures next to it.
 """
@@ -36,6 +36,8 @@ def main(argv=None):
     ap.add_argument("-o", "--out", required=True, help="directory for report.md and figures")
     ap.add_argument("--divu-times", type=float, nargs="*", default=[])
     ap.add_argument("--density-times", type=float, nargs="*", default=[])
+    ap.add_argument("--sample-every", type=float, metavar="DT",
+                    help="passed to pressure.py: peaks of the record sampled every DT s")
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -53,10 +55,15 @@ def main(argv=None):
             ""]
     with_probe = [r for r, (_, ds) in zip(args.runs, lines) if "pressure_sensor1" in ds]
     if with_probe:
-        if pressure.main([*with_probe, "-o", str(out)]) != 0:
+        sampling = [] if args.sample_every is None else ["--sample-every",
+                                                         str(args.sample_every)]
+        if pressure.main([*with_probe, "-o", str(out), *sampling]) != 0:
             return 2
         doc += ["## Sensor 1 pressure", "", "![pressure](pressure.png)", "",
-                (out / "pressure_peaks.md").read_text(), ""]
+                (out / "pressure_peaks.md").read_text(), "",
+                (out / "pressure_ringing.md").read_text(), ""]
+        if sampling:
+            doc += [(out / "pressure_peaks_sampled.md").read_text(), ""]
     with_fields = [r for r in args.runs if _has_fields(r)]
     for field, times in (("divu", args.divu_times), ("kernel_density", args.density_times)):
         if times and with_fields:

@@ -17,7 +17,8 @@ from .io.state import StateFileError
 from .io.timeseries import _read_timeseries
 
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
-           "window_stats", "nearest_neighbour_distance",
+           "window_stats", "nearest_neighbour_distance", "sample_rows",
+           "ringing",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
            "INTEGER_VARIABLES"]
 
@@ -168,6 +169,39 @@ def impact_peaks(time, pressure, around, half_window=0.25):
     return out
 
 
+def sample_rows(time, every, phase=0.0):
+    """Indices of the rows a coarser output would have kept: for each time phase + k every
+    within the record, the first row at or after it (each row at most once). A 1 ms
+    record sampled this way shows what an output every 10 ms, like the reference code's,
+    would have caught of a few-millisecond impact pulse."""
+    time = np.asarray(time)
+    grid = np.arange(phase, time[-1] + 0.5 * every, every)
+    idx = np.searchsorted(time, grid - 1e-9 * every)
+    return np.unique(idx[idx < len(time)])
+
+
+def ringing(time, pressure, start, end, degree=3):
+    """(rms [Pa], dominant period [s]) of the pressure oscillation in [start, end]: the
+    record minus a least-squares polynomial of `degree` in time (which takes out the slow
+    sloshing load, whose 1.6 s period is long against a window of a few tenths of a
+    second), and the period of the largest peak of its Hann-windowed spectrum. After a
+    wall impact a weakly compressible liquid rings at an acoustic period set by c0 and the
+    depth; this measures how much of that a scheme leaves. Dry samples (NaN) are left out;
+    (nan, nan) when too few samples remain."""
+    time, pressure = np.asarray(time), np.asarray(pressure)
+    m = (time >= start) & (time <= end) & np.isfinite(pressure)
+    t, p = time[m], pressure[m]
+    if len(t) < 2 * (degree + 2):
+        return float("nan"), float("nan")
+    x = (t - t.mean()) / (t.max() - t.min())             # well-conditioned fit
+    wave = p - np.polyval(np.polyfit(x, p, degree), x)
+    step = float(np.mean(np.diff(t)))
+    spectrum = np.abs(np.fft.rfft(wave * np.hanning(len(wave))))
+    freq = np.fft.rfftfreq(len(wave), step)
+    k = 1 + int(np.argmax(spectrum[1:]))
+    return float(wave.std()), float(1.0 / freq[k])
+
+
 def drift(ds: xr.Dataset, late_window=5.0) -> dict:
     """Relative change from the first to the last row of the drift diagnostics:
     volume, kernel-sum density mean, potential and kinetic energy (E/E_p(0)); and, since
@@ -191,12 +225,15 @@ def window_stats(ds: xr.Dataset, window=5.0) -> list[dict]:
     (the last one ends at the run's last row: shorter, or a little longer where the run
     ends just past a window edge): the mean, minimum and
     maximum of the inner kernel-sum density ratio ρ̃/ρref, the mean of E_p/E_p(0) and,
-    where the run has the centre gauge, the mean centre elevation [m]. Means over whole
-    sloshing periods take out the oscillation that end points keep."""
+    where the run has them, the mean centre elevation [m] and the means of the rms of
+    ⟨∇·u⟩ [1/s] over the inner and the surface particles (nan where absent). Means over
+    whole sloshing periods take out the oscillation that end points keep."""
     t = ds.time.values
     ep = ds.potential_energy.values / float(ds.potential_energy[0])
     kd = ds.kernel_density_mean.values
-    elev = ds.elevation_centre.values if "elevation_centre" in ds else None
+    optional = {key: ds[var].values if var in ds else None for key, var in (
+        ("elevation_centre_mean", "elevation_centre"),
+        ("divu_rms_inner_mean", "divu_rms_inner"), ("divu_rms_surface_mean", "divu_rms_surface"))}
     starts = list(np.arange(0.0, t[-1], window))
     if len(starts) > 1 and t[-1] - starts[-1] < 0.01 * window:
         starts.pop()        # a run that ends just past a window edge: no one-row window
@@ -210,8 +247,8 @@ def window_stats(ds: xr.Dataset, window=5.0) -> list[dict]:
                      "kernel_density_min": float(kd[m].min()),
                      "kernel_density_max": float(kd[m].max()),
                      "potential_energy_mean": float(ep[m].mean()),
-                     "elevation_centre_mean": float(elev[m].mean()) if elev is not None
-                     else float("nan")})
+                     **{key: float(v[m].mean()) if v is not None else float("nan")
+                        for key, v in optional.items()}})
     return rows
 
 

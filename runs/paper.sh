@@ -6,12 +6,14 @@
 #   bash runs/paper.sh [spheric|circular12|circular50|all|RUN ...]     (NP=2 by default)
 #
 # RUN is one run's name (spheric10-dR, spheric10-all, circ12-dR, circ12-vem-hpdc,
-# circ12-vem+-hpdc, circ50-dR, circ50-vcs, circ50-ops, circ50-ops-vcs), so two streams can
+# circ12-vem+-hpdc, circ50-dR, circ50-vcs, circ50-ops, circ50-ops-vcs, and
+# spheric10-all-dp2, the resolution study, which `all` leaves out), so two streams can
 # share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &` and
 # `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #
 # SPHERIC Test 10 (benchmarks.md §1): dp = 4 mm, 8.35 s, δR-SPH and all schemes on
-# (δR-SPH-VEM+-HPDC-VCS-OPS). Circular tank (benchmarks.md §2) at dp = 5 mm (R/dp = 30,
+# (δR-SPH-VEM+-HPDC-VCS-OPS); spheric10-all-dp2 repeats the latter at dp = 2 mm (about 8
+# times the cost: 4 times the particles, half the time step). Circular tank (benchmarks.md §2) at dp = 5 mm (R/dp = 30,
 # 2,166 particles; ~1 h per 50 s run on one core of this machine): 12 s with δR-SPH,
 # δR-SPH-VEM-HPDC, δR-SPH-VEM+-HPDC for the divergence maps; 50 s with δR-SPH,
 # δR-SPH-VCS, δR-SPH-OPS, δR-SPH-OPS-VCS for the drift.
@@ -54,6 +56,7 @@ run_one() {   # run_one NAME: the case and switches of one named run
   case $1 in
     spheric10-dR)    launch "$1" "${SPHERIC[@]}" ;;
     spheric10-all)   launch "$1" "${SPHERIC[@]}" "${ALL_ON[@]}" ;;
+    spheric10-all-dp2) launch "$1" "${SPHERIC[@]}" "${ALL_ON[@]}" --set particles.dp=0.002 ;;
     circ12-dR)       launch "$1" "${CIRC12[@]}" ;;
     circ12-vem-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem"' --set scheme.hpdc=true ;;
     circ12-vem+-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem+"' --set scheme.hpdc=true ;;

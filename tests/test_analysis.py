@@ -11,7 +11,7 @@ import xarray as xr
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
                              nearest_neighbour_distance, open_checkpoints, open_run,
-                             read_pressure_csv, window_stats)
+                             read_pressure_csv, ringing, sample_rows, window_stats)
 from parsph.config import load_case
 from parsph.simulation import Run
 
@@ -40,6 +40,36 @@ def test_experiment_peaks_are_the_documented_ones():
         assert abs(pp - pe) < 0.006 * pe, (pe, pp)
 
 
+def test_sample_rows_of_a_jittered_record():
+    # rows every ~1 ms (a step never lands exactly on the output time): sampling every 10 ms
+    # keeps the first row at or after each multiple, and a pulse narrower than 10 ms is
+    # caught at its top by one phase and missed by another
+    rng = np.random.default_rng(7)
+    t = np.arange(1001) * 1e-3 + rng.uniform(0.0, 2e-5, 1001)
+    t[0] = 0.0
+    idx = sample_rows(t, 0.01)
+    assert np.array_equal(idx, np.arange(0, 1001, 10))
+    idx = sample_rows(t, 0.01, phase=0.005)
+    assert np.array_equal(idx, np.arange(5, 1001, 10))
+    pulse = np.exp(-((t - 0.5) / 0.002) ** 2)
+    assert pulse[sample_rows(t, 0.01)].max() == pytest.approx(1.0, abs=1e-3)
+    assert pulse[sample_rows(t, 0.01, phase=0.005)].max() < 0.01
+
+
+def test_ringing_of_a_known_oscillation():
+    # a 30 ms, 1 kPa oscillation on a slow 2 kPa load, sampled every 1 ms for 0.3 s, with
+    # a dry stretch: rms 1/sqrt(2) kPa, period 30 ms (spectral resolution 1/0.3 s = 3.3 Hz)
+    t = np.arange(0.0, 0.3, 1e-3)
+    p = 2000.0 * np.sin(2 * np.pi * t / 1.6) + 1000.0 * np.sin(2 * np.pi * t / 0.03)
+    p[100:110] = np.nan
+    rms, period = ringing(t, p, 0.0, 0.3)
+    assert rms == pytest.approx(1000.0 / np.sqrt(2), rel=0.05)
+    assert period == pytest.approx(0.03, rel=0.1)
+    rms_quiet, _ = ringing(t, 2000.0 * np.sin(2 * np.pi * t / 1.6), 0.0, 0.3)
+    assert rms_quiet < 0.02 * rms                  # the slow load is not counted as ringing
+    assert np.isnan(ringing(t, p, 0.5, 0.6)[0])    # nothing in the window
+
+
 def test_drift_of_known_series():
     t = np.linspace(0.0, 50.0, 501)
     ds = xr.Dataset({"volume": ("time", 2.0 * (1 + 1e-3 * t / 50)),
@@ -65,7 +95,9 @@ def test_window_stats_of_known_series():
     t = np.arange(1200) * 0.01
     ds = xr.Dataset({"kernel_density_mean": ("time", 1.0 - 1e-3 * t),
                      "potential_energy": ("time", 4.0 * (1 + 0.2 * np.sin(2 * np.pi * t))),
-                     "elevation_centre": ("time", 0.15 + 0 * t)}, coords={"time": t})
+                     "elevation_centre": ("time", 0.15 + 0 * t),
+                     "divu_rms_surface": ("time", 0.03 + 0.01 * np.cos(2 * np.pi * t))},
+                    coords={"time": t})
     rows = window_stats(ds, 5.0)
     assert [(r["start"], r["end"]) for r in rows] == [(0.0, 5.0), (5.0, 10.0), (10.0, 11.99)]
     second = rows[1]
@@ -75,6 +107,8 @@ def test_window_stats_of_known_series():
     # five whole periods in a window: the oscillation of E_p averages out
     assert second["potential_energy_mean"] == pytest.approx(1.0, abs=1e-12)
     assert rows[2]["elevation_centre_mean"] == pytest.approx(0.15, rel=1e-12)
+    assert second["divu_rms_surface_mean"] == pytest.approx(0.03, rel=1e-12)
+    assert np.isnan(rows[0]["divu_rms_inner_mean"])          # not in this record
     assert rows[2]["kernel_density_min"] == pytest.approx(1.0 - 1e-3 * 11.99, rel=1e-12)
     # a run ending just past a window edge (10.00001 s) gets no one-row window
     ds2 = ds.isel(time=slice(0, 1001)).assign_coords(time=np.append(t[:1000], 10.00001))
@@ -130,10 +164,13 @@ def test_checkpoints_through_xarray_match_the_time_series(short_run):
 
 
 def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
-    for script, outputs in (("pressure.py", ["pressure.png", "pressure_peaks.md"]),
-                            ("drift.py", ["drift.png", "drift.md", "drift_windows.md"])):
+    for script, outputs, options in (
+            ("pressure.py", ["pressure.png", "pressure_peaks.md", "pressure_ringing.md",
+                             "pressure_peaks_sampled.md"],
+             ["--sample-every", "0.01"]),
+            ("drift.py", ["drift.png", "drift.md", "drift_windows.md"], [])):
         res = subprocess.run([sys.executable, str(ROOT / "analysis" / script), str(short_run),
-                              "-o", str(tmp_path)], capture_output=True, text=True,
+                              "-o", str(tmp_path), *options], capture_output=True, text=True,
                              timeout=120)
         assert res.returncode == 0, res.stderr
         for name in outputs:
@@ -163,6 +200,8 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
         assert f"]({figure})" in text and (rep / figure).stat().st_size > 0
     peaks = (tmp_path / "pressure_peaks.md").read_text().splitlines()
     assert len(peaks) == 2 + 4          # header + one row per impact (nan: run too short)
+    sampled = (tmp_path / "pressure_peaks_sampled.md").read_text().splitlines()
+    assert len(sampled) == 4 + 4 and sampled[-1].startswith("| δR-SPH-VEM+-HPDC-VCS-OPS")
     table = (tmp_path / "drift.md").read_text().splitlines()
     assert len(table) == 3 and "δR-SPH-VEM+-HPDC-VCS-OPS" in table[2]
     res = subprocess.run([sys.executable, str(ROOT / "analysis" / "drift.py"),
