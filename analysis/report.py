@@ -2,7 +2,7 @@
 the Sensor 1 pressure figure and peak table (runs that have the probe), and field maps.
 
     python analysis/report.py OUT [OUT ...] -o REPORTDIR [--divu-times 2.8 6.7 9.5]
-        [--density-times 1.5 7.4 11.3] [--sample-every 0.01]
+        [--density-times 1.5 7.4 11.3] [--window 5] [--sample-every 0.01]
 
 Writes REPORTDIR/report.md with its figures next to it.
 """
@@ -36,6 +36,8 @@ def main(argv=None):
     ap.add_argument("-o", "--out", required=True, help="directory for report.md and figures")
     ap.add_argument("--divu-times", type=float, nargs="*", default=[])
     ap.add_argument("--density-times", type=float, nargs="*", default=[])
+    ap.add_argument("--window", type=float, default=5.0, metavar="SECONDS",
+                    help="passed to drift.py: length of the consecutive windows (default 5 s)")
     ap.add_argument("--sample-every", type=float, metavar="DT",
                     help="passed to pressure.py: peaks of the record sampled every DT s")
     args = ap.parse_args(argv)
@@ -48,11 +50,11 @@ def main(argv=None):
         return 2
     doc = ["# parsph report", "", "| run | scheme | t_end [s] | steps | last log line |",
            "|---|---|---|---|---|", *[l for l, _ in lines], ""]
-    if drift.main([*args.runs, "-o", str(out)]) != 0:
+    if drift.main([*args.runs, "-o", str(out), "--window", str(args.window)]) != 0:
         return 2
     doc += ["## Drift", "", "![drift](drift.png)", "", (out / "drift.md").read_text(), "",
-            "Means over consecutive 5 s windows:", "", (out / "drift_windows.md").read_text(),
-            ""]
+            f"Means over consecutive {args.window:g} s windows:", "",
+            (out / "drift_windows.md").read_text(), ""]
     with_probe = [r for r, (_, ds) in zip(args.runs, lines) if "pressure_sensor1" in ds]
     if with_probe:
         sampling = [] if args.sample_every is None else ["--sample-every",

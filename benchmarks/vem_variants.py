@@ -14,7 +14,8 @@ option A (vem_plus_diagonal = "none"), "no-cap" sets vem_threshold = 0, "seconda
 accelerates with p_VEM-II alone (vem_plus_pressure = "secondary").
 
 Prints one Markdown row per variant: the mean of divu_rms_inner and divu_rms_surface
-over time windows (circular: the second half of the run, after the start-up transient;
+over time windows, and for VEM+ variants how p_VEM-II compares with p_VEM-I over the inner
+particles at the last step (least-squares ratio and correlation) (circular: the second half of the run, after the start-up transient;
 dam break: 0-0.5 s collapse, 0.5-1.0 s impact on the far wall, 1.0 s to the end).
 Each run is a real parsph run in a temporary directory; about 30 s (circular tank,
 dp = 0.01, 2 s) or 90 s (dam break, dp = 0.04, 1.5 s) each on one idle core.
@@ -36,6 +37,7 @@ import numpy as np  # noqa: E402
 from parsph.analysis import open_run  # noqa: E402
 from parsph.config import CaseError, load_case  # noqa: E402
 from parsph.integrator import RunStopped  # noqa: E402
+from parsph.kernels import FLUID  # noqa: E402
 from parsph.simulation import Run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -73,12 +75,24 @@ def windows(case_name, t_end):
             for lo, hi in ((0.0, 0.5), (0.5, 1.0), (1.0, t_end))]
 
 
+def secondary_against_primary(solver):
+    """(least-squares ratio p_VEM-II / p_VEM-I, their correlation) over the inner fluid
+    particles (category 3) of the last step: how far VEM+'s second pressure is just a
+    rescaled copy of VEM's (schemes.md §12, option B)."""
+    p = solver.p
+    own = solver.domain.owned(p)
+    inner = (p.kind[own] == FLUID) & (p.cat[own] == 3)
+    a, b = p.p_vem[own][inner], p.p_vem2[own][inner]
+    return float(a @ b / (a @ a)), float(np.corrcoef(a, b)[0, 1])
+
+
 def run_variant(case_path, dp, t_end, switches, work):
     case = load_case(case_path, [f"particles.dp={dp}", f"time.t_end={t_end}",
                                  "output.fields_every=0.0", "output.progress_every=1e9",
                                  *switches])
-    Run(case, work, echo=False).run()
-    return open_run(work)
+    run = Run(case, work, echo=False)
+    run.run()
+    return open_run(work), run.solver
 
 
 def main(argv=None):
@@ -101,13 +115,14 @@ def main(argv=None):
     wins = windows(args.case, t_end)
     head = " | ".join(f"inner {label} | surface {label}" for label, _ in wins)
     print(f"{args.case}, dp = {dp} m, {t_end} s: mean divu_rms [1/s] (categories 3 | 1, 2, 4)")
-    print(f"| variant | {head} | lost | wall s |")
-    print("|---|" + "---|" * (2 * len(wins) + 2))
+    print(f"| variant | {head} | p_VEM-II / p_VEM-I | correlation | lost | wall s |")
+    print("|---|" + "---|" * (2 * len(wins) + 4))
     for name in names:
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
             try:
-                ds = run_variant(case_path, dp, t_end, VARIANTS[name], Path(tmp) / "run")
+                ds, solver = run_variant(case_path, dp, t_end, VARIANTS[name],
+                                         Path(tmp) / "run")
             except CaseError as e:
                 sys.exit(f"vem_variants: {e}")
             except RunStopped as e:        # e.g. too many particles lost
@@ -120,7 +135,9 @@ def main(argv=None):
                 cells += [f"{float(np.mean(ds[k].values[m])):.5f}"
                           for k in ("divu_rms_inner", "divu_rms_surface")]
             lost = int(ds.n_lost.values[-1])
-        print(f"| {name} | " + " | ".join(cells)
+            secondary = (" | {:.3f} | {:.4f}".format(*secondary_against_primary(solver))
+                         if solver.case.scheme.divergence == "vem+" else " | - | -")
+        print(f"| {name} | " + " | ".join(cells) + secondary
               + f" | {lost} | {time.perf_counter() - t0:.0f} |", flush=True)
 
 
