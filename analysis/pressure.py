@@ -119,7 +119,7 @@ def main(argv=None):
             return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    # the whole record on top, and each impact zoomed below it: the peaks last ~20 ms
+    # the whole record on top, and each impact zoomed below it: the peaks last a few ms
     fig = plt.figure(figsize=(11, 6.5))
     grid = fig.add_gridspec(2, len(SPHERIC10_IMPACTS), height_ratios=(1.2, 1))
     ax = fig.add_subplot(grid[0, :])
@@ -159,7 +159,9 @@ def main(argv=None):
         sampled = sampled_peaks_table(runs, var, args.sample_every)
         (out / "pressure_peaks_sampled.md").write_text(sampled)
         print(sampled, end="")
-    print(f"wrote {out / 'pressure.png'} and {out / 'pressure_peaks.md'}")
+    written = ["pressure.png", "pressure_peaks.md", "pressure_ringing.md"]
+    written += ["pressure_peaks_sampled.md"] if args.sample_every is not None else []
+    print(f"wrote {', '.join(str(out / name) for name in written)}")
     return 0
 
 

@@ -14,9 +14,10 @@ option A (vem_plus_diagonal = "none"), "no-cap" sets vem_threshold = 0, "seconda
 accelerates with p_VEM-II alone (vem_plus_pressure = "secondary").
 
 Prints one Markdown row per variant: the mean of divu_rms_inner and divu_rms_surface
-over time windows, and for VEM+ variants how p_VEM-II compares with p_VEM-I over the inner
-particles at the last step (least-squares ratio and correlation) (circular: the second half of the run, after the start-up transient;
-dam break: 0-0.5 s collapse, 0.5-1.0 s impact on the far wall, 1.0 s to the end).
+over time windows (circular: the second half of the run, after the start-up transient;
+dam break: 0-0.5 s collapse, 0.5-1.0 s impact on the far wall, 1.0 s to the end), and for
+VEM+ variants how p_VEM-II compares with p_VEM-I over the inner particles at the last step
+(least-squares ratio and correlation).
 Each run is a real parsph run in a temporary directory; about 30 s (circular tank,
 dp = 0.01, 2 s) or 90 s (dam break, dp = 0.04, 1.5 s) each on one idle core.
 """

@@ -17,8 +17,7 @@ from .io.state import StateFileError
 from .io.timeseries import _read_timeseries
 
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
-           "window_stats", "nearest_neighbour_distance", "sample_rows",
-           "ringing",
+           "window_stats", "nearest_neighbour_distance", "sample_rows", "ringing",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
            "INTEGER_VARIABLES"]
 
@@ -239,9 +238,12 @@ def window_stats(ds: xr.Dataset, window=5.0) -> list[dict]:
         starts.pop()        # a run that ends just past a window edge: no one-row window
     rows = []
     for k, start in enumerate(starts):
-        last = k == len(starts) - 1
-        end = float(t[-1]) if last else start + window
-        m = (t >= start) & ((t < end) | (last & (t <= end)))
+        if k == len(starts) - 1:
+            end = float(t[-1])
+            m = (t >= start) & (t <= end)
+        else:
+            end = start + window
+            m = (t >= start) & (t < end)
         rows.append({"start": float(start), "end": float(end),
                      "kernel_density_mean": float(kd[m].mean()),
                      "kernel_density_min": float(kd[m].min()),
@@ -252,10 +254,12 @@ def window_stats(ds: xr.Dataset, window=5.0) -> list[dict]:
     return rows
 
 
-def nearest_neighbour_distance(pos, chunk=1024):
+def nearest_neighbour_distance(pos, chunk=256):
     """Distance [m] from each point of `pos` (n, dim) to its nearest other point (inf for
     a single point): a measure of how the particles are arranged that the kernel sum mixes
-    with their number density. Brute force in row chunks (n = 10^4 takes a second)."""
+    with their number density. Exact brute force in row chunks, so an isolated splash
+    particle gets its true distance rather than "none within the kernel support"; memory
+    ~chunk * n * dim * 8 bytes (n = 10^4: 41 MB, 2.4 s on this machine)."""
     pos = np.asarray(pos, dtype=float)
     out = np.full(len(pos), np.inf)
     for a in range(0, len(pos), chunk):
