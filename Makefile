@@ -12,7 +12,7 @@ setup:
 	@bash scripts/setup
 
 demo: setup
-	$(ENV) NUMBA_NUM_THREADS=1 scripts/mpirun-graceful -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo
+	$(ENV) NUMBA_NUM_THREADS=1 scripts/mpirun-graceful -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo --overwrite
 	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo/plots
 
 test: setup

@@ -1,4 +1,5 @@
-"""Throughput of one rank, for δR-SPH and for all schemes on: full symplectic steps and
+"""Throughput of one rank, for δR-SPH, for all schemes on (VEM+ by one Jacobi sweep and by
+conjugate gradients) and for VEM+-HPDC by conjugate gradients: full symplectic steps and
 the main fluid interaction.
 
     NUMBA_NUM_THREADS=1 python benchmarks/throughput.py [CASE.toml] [--steps N] [--set k=v]
@@ -57,20 +58,28 @@ def _count(pos, kind, cell_x, cell_z, cell_start, ncx, ncz, support2):
 
 ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
           'scheme.shifting="ops"']
+CONVERGED = ['scheme.vem_plus_solver="cg"']
+# δR-SPH first: the others are reported relative to it
+VARIANTS = {"δR-SPH": [], "all schemes": ALL_ON,
+            "all schemes, VEM+ solved by CG": ALL_ON + CONVERGED,
+            "VEM+-HPDC solved by CG": ['scheme.divergence="vem+"', "scheme.hpdc=true",
+                                        *CONVERGED]}
 
 
 def measure(case_path, overrides, steps):
     """(case, full-step seconds per step, particles, fluid particles, pair evaluations/s,
-    pairs, set-up + compile seconds)."""
+    pairs, set-up + compile seconds, CG iterations per step)."""
     case = load_case(case_path, overrides)
     t0 = time.perf_counter()
     s = build_solver(case)
     s.step()
     compile_s = time.perf_counter() - t0
+    iterations0 = s.ppe_iterations_total
     t0 = time.perf_counter()
     for _ in range(steps):
         s.step()
     step_s = (time.perf_counter() - t0) / steps
+    cg_per_step = (s.ppe_iterations_total - iterations0) / steps
     n = s.p.n
     n_fluid = int((s.p.kind == FLUID).sum())
 
@@ -92,7 +101,7 @@ def measure(case_path, overrides, steps):
         s.cfl_dt()
     other_s = time.perf_counter() - t0
     pair_rate = pairs * reps / max(inter_s - other_s, 1e-12)
-    return case, step_s, n, n_fluid, pair_rate, pairs, compile_s
+    return case, step_s, n, n_fluid, pair_rate, pairs, compile_s, cg_per_step
 
 
 def main():
@@ -104,11 +113,13 @@ def main():
     threads = numba.get_num_threads()
     print(f"numba threads: {threads}  steps per variant: {args.steps}")
     base_step = None
-    for extra in ([], ALL_ON):
-        case, step_s, n, n_fluid, pair_rate, pairs, compile_s = measure(
+    for name, extra in VARIANTS.items():
+        case, step_s, n, n_fluid, pair_rate, pairs, compile_s, cg_per_step = measure(
             args.case, args.set + extra, args.steps)
-        print(f"\n[{scheme_label(case)}] {case.case.name}: {n} particles ({n_fluid} fluid), "
-              f"{pairs / n_fluid:.1f} neighbours per fluid particle")
+        print(f"\n[{scheme_label(case)}, {name}] {case.case.name}: {n} particles ({n_fluid} "
+              f"fluid), {pairs / n_fluid:.1f} neighbours per fluid particle")
+        if case.scheme.divergence == "vem+" and case.scheme.vem_plus_solver == "cg":
+            print(f"conjugate-gradient iterations per step: {cg_per_step:.1f}")
         print(f"compile/cache load + set-up + first step: {compile_s:.2f} s (excluded)")
         print(f"full step: {step_s * 1e3:.2f} ms")
         print(f"particle-steps/s per core: {n / step_s / threads:.4g}")

@@ -1,5 +1,5 @@
 """The VEM / VEM+ design experiment of issue 3: how much each divergence scheme, and each
-design choice of VEM+ left open by schemes.md §12, lowers the velocity divergence of the
+design choice of VEM+ left open by docs/theory.md §12, lowers the velocity divergence of the
 inner particles (category 3) and of the free-surface / wall-vicinity particles
 (categories 1, 2, 4), against δR-SPH.
 
@@ -9,9 +9,11 @@ inner particles (category 3) and of the free-surface / wall-vicinity particles
 
 Variants: "VEM+ F+B" takes the PPE source from the fluid-and-wall divergence
 (scheme.vem_plus_source = "all"), "cat4-solved" solves the wall-vicinity particles instead
-of holding p_VEM-II = 0 there (vem_plus_wall_vicinity = "solve"), "A" is schemes.md §12
+of holding p_VEM-II = 0 there (vem_plus_wall_vicinity = "solve"), "A" is docs/theory.md §12
 option A (vem_plus_diagonal = "none"), "no-cap" sets vem_threshold = 0, "secondary-only"
-accelerates with p_VEM-II alone (vem_plus_pressure = "secondary").
+accelerates with p_VEM-II alone (vem_plus_pressure = "secondary"); "cg" solves the paper's
+eq. 4 to convergence each step (vem_plus_solver = "cg", docs/theory.md §12) instead of one
+Jacobi sweep, and its rows give the mean conjugate-gradient iterations per step.
 
 Prints one Markdown row per variant: the mean of divu_rms_inner and divu_rms_surface
 over time windows (circular: the second half of the run, after the start-up transient;
@@ -47,6 +49,7 @@ CASES = {"circular": (ROOT / "runs" / "circular_tank.toml", 0.01, 2.0),
 
 HPDC = ["scheme.hpdc=true"]
 VEMP = ['scheme.divergence="vem+"', *HPDC]
+CG = ['scheme.vem_plus_solver="cg"']
 VARIANTS = {
     "δR-SPH": [],
     "HPDC": HPDC,
@@ -64,6 +67,23 @@ VARIANTS = {
                                'scheme.vem_plus_source="all"',
                                'scheme.vem_plus_wall_vicinity="solve"'],
     "VEM+ secondary-only": [*VEMP, 'scheme.vem_plus_pressure="secondary"'],
+    # the paper's eq. 4 solved to convergence (vem_plus_solver = "cg"), p = p_VEM + p_VEM-II
+    # or p_VEM-II alone, with and without the 5 % cap
+    "VEM+ cg": [*VEMP, *CG],
+    "VEM+ cg no-cap": [*VEMP, *CG, "scheme.vem_threshold=0"],
+    "VEM+ cg secondary": [*VEMP, *CG, 'scheme.vem_plus_pressure="secondary"'],
+    "VEM+ cg secondary no-cap": [*VEMP, *CG, 'scheme.vem_plus_pressure="secondary"',
+                                 "scheme.vem_threshold=0"],
+    "VEM+ cg F+B cat4-solved": [*VEMP, *CG, 'scheme.vem_plus_source="all"',
+                                'scheme.vem_plus_wall_vicinity="solve"'],
+    "VEM+ cg corrected": [*VEMP, *CG, 'scheme.vem_plus_gradient="corrected"'],
+    "VEM+ cg corrected no-cap": [*VEMP, *CG, 'scheme.vem_plus_gradient="corrected"',
+                                 "scheme.vem_threshold=0"],
+    "VEM+ cg corrected secondary": [*VEMP, *CG, 'scheme.vem_plus_gradient="corrected"',
+                                    'scheme.vem_plus_pressure="secondary"'],
+    "VEM+ cg corrected F+B cat4-solved": [*VEMP, *CG, 'scheme.vem_plus_gradient="corrected"',
+                                          'scheme.vem_plus_source="all"',
+                                          'scheme.vem_plus_wall_vicinity="solve"'],
 }
 
 
@@ -79,7 +99,7 @@ def windows(case_name, t_end):
 def secondary_against_primary(solver):
     """(least-squares ratio p_VEM-II / p_VEM-I, their correlation) over the inner fluid
     particles (category 3) of the last step: how far VEM+'s second pressure is just a
-    rescaled copy of VEM's (schemes.md §12, option B)."""
+    rescaled copy of VEM's (docs/theory.md §12, option B)."""
     p = solver.p
     own = solver.domain.owned(p)
     inner = (p.kind[own] == FLUID) & (p.cat[own] == 3)
@@ -116,8 +136,9 @@ def main(argv=None):
     wins = windows(args.case, t_end)
     head = " | ".join(f"inner {label} | surface {label}" for label, _ in wins)
     print(f"{args.case}, dp = {dp} m, {t_end} s: mean divu_rms [1/s] (categories 3 | 1, 2, 4)")
-    print(f"| variant | {head} | p_VEM-II / p_VEM-I | correlation | lost | wall s |")
-    print("|---|" + "---|" * (2 * len(wins) + 4))
+    print(f"| variant | {head} | p_VEM-II / p_VEM-I | correlation | CG it/step | lost | "
+          f"wall s |")
+    print("|---|" + "---|" * (2 * len(wins) + 5))
     for name in names:
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as tmp:
@@ -138,8 +159,10 @@ def main(argv=None):
             lost = int(ds.n_lost.values[-1])
             secondary = (" | {:.3f} | {:.4f}".format(*secondary_against_primary(solver))
                          if solver.case.scheme.divergence == "vem+" else " | - | -")
+            iterations = (f"{ds.vem_plus_iterations_total.values[-1] / ds.step.values[-1]:.1f}"
+                          if "vem_plus_iterations_total" in ds else "-")
         print(f"| {name} | " + " | ".join(cells) + secondary
-              + f" | {lost} | {time.perf_counter() - t0:.0f} |", flush=True)
+              + f" | {iterations} | {lost} | {time.perf_counter() - t0:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

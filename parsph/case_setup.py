@@ -60,6 +60,13 @@ def tank_geometry(case: Case):
     return walls, normals, fluid
 
 
+def check_case_inputs(case: Case) -> None:
+    """Everything about a case that can be wrong beyond its keys (the motion table, the
+    fill), checked before a run creates any file: CaseError naming the key."""
+    build_motion(case)
+    tank_geometry(case)
+
+
 def tank_bottom(case: Case) -> float:
     tk = case.tank
     return 0.0 if tk.shape == "rectangular" else tk.centre[1] - tk.radius

@@ -9,6 +9,11 @@ from . import __version__
 from .config import CaseError, derive, load_case
 
 
+#: exit codes: a mistake in the input or the output directory; a physics stop (lost
+#: particles, a collapsed time step); an output file that could not be written
+EXIT_USAGE, EXIT_PHYSICS, EXIT_WRITE = 2, 3, 4
+
+
 def _parser():
     ap = argparse.ArgumentParser(prog="parsph", description="MPI-parallel weakly-compressible "
                                  "SPH for long-duration sloshing (δR-SPH and enhancements).")
@@ -20,6 +25,9 @@ def _parser():
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a case-file key (repeatable)")
     r.add_argument("--t-end", type=float, help="simulated end time [s] (overrides time.t_end)")
+    r.add_argument("--overwrite", action="store_true", help="replace the run that the output "
+                   "directory holds (its contents are deleted first); without it, a directory "
+                   "that holds a run is refused")
     rs = sub.add_parser("restart", help="continue a run from its newest intact checkpoint "
                         "(any rank count)")
     rs.add_argument("out", help="output directory of the run")
@@ -27,8 +35,13 @@ def _parser():
                     help="change a key that may change on restart: time.t_end, "
                     "time.max_steps, time.wall_budget, output.*, checkpoint.* (repeatable)")
     rs.add_argument("--t-end", type=float, help="new simulated end time [s]")
-    st = sub.add_parser("status", help="how far a run got; exit 0 if it reached its end, "
-                        "1 if it can be continued with `parsph restart`")
+    rs.add_argument("--new-timeseries", action="store_true", help="start a new "
+                    "timeseries.h5 from the checkpoint on (the old one is kept beside it as "
+                    "timeseries.h5.before-step-N): for a time series too damaged to continue")
+    st = sub.add_parser("status", help="how far a run got, from its newest intact "
+                        "checkpoint (checksums verified); exit 0 if it reached its end (or "
+                        "time.max_steps), 1 if it can be continued with `parsph restart`, 2 "
+                        "if there is no intact checkpoint, 3 if it failed (physics stop)")
     st.add_argument("out")
     i = sub.add_parser("info", help="print the resolved case, derived constants, counts")
     i.add_argument("case")
@@ -86,21 +99,22 @@ def cmd_run(args):
     from .simulation import Run
     check_out_dir(args.out)
     case = load_case(args.case, _overrides(args))
-    Run(case, args.out).run(signals=args.signals)
+    Run(case, args.out, overwrite=args.overwrite).run(signals=args.signals)
     return 0
 
 
 def cmd_restart(args):
     from .simulation import Run
-    Run.restart(args.out, _overrides(args)).run(signals=args.signals)
+    Run.restart(args.out, _overrides(args),
+                new_timeseries=args.new_timeseries).run(signals=args.signals)
     return 0
 
 
 def cmd_status(args):
     from .simulation import run_status
-    finished, line = run_status(args.out)
+    code, line = run_status(args.out)
     print(line)
-    return 0 if finished else 1
+    return code
 
 
 def cmd_diff(args):
@@ -114,25 +128,32 @@ def cmd_diff(args):
 
 def main(argv=None):
     from .stopsignals import StopSignals
-    # first thing: from here on SIGTERM / SIGUSR1 ask for a clean stop instead of killing
-    signals = StopSignals().install() if argv is None else None
+    # first thing for a run: from here on SIGTERM / SIGUSR1 / SIGINT / SIGHUP ask for a
+    # clean stop instead of killing (the other commands keep the default actions)
+    words = [a for a in sys.argv[1:] if not a.startswith("-")]
+    running = bool(words) and words[0] in ("run", "restart")
+    signals = StopSignals().install() if argv is None and running else None
     args = _parser().parse_args(argv)
     args.signals = signals
     from .integrator import RunStopped
-    from .io.state import StateFileError
+    from .io.state import StateFileError, WriteError
     from .parallel import abort_all, world
-    # errors below are reached by every rank alike (same input, global reductions):
-    # report once, exit with the same code everywhere
+    from .rundir import RunDirError
+    # errors below are reached by every rank alike (same input, global reductions, errors
+    # of rank-0 writes shared with all): report once, exit with the same code everywhere
     say = print if world()[0] == 0 else (lambda *a, **k: None)
     try:
         return {"run": cmd_run, "restart": cmd_restart, "status": cmd_status, "info": cmd_info,
                 "diff": cmd_diff}[args.command](args)
-    except (CaseError, StateFileError) as e:
+    except (CaseError, StateFileError, RunDirError) as e:
         say(f"parsph: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
     except RunStopped as e:
         say(f"parsph: run stopped: {e}", file=sys.stderr)
-        return 3
+        return EXIT_PHYSICS
+    except WriteError as e:
+        say(f"parsph: run stopped: {e}", file=sys.stderr)
+        return EXIT_WRITE
     except KeyboardInterrupt:
         say("parsph: interrupted", file=sys.stderr)
         return 130

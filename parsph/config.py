@@ -38,7 +38,7 @@ class CaseSection:
 @dataclass(frozen=True)
 class TimeSection:
     t_end: float = _key(1.0, "s", "Simulated end time.", positive=True)
-    cfl: float = _key(0.2, "-", "CFL coefficient of the variable time step (schemes.md §10.1).",
+    cfl: float = _key(0.2, "-", "CFL coefficient of the variable time step (docs/theory.md §10.1).",
                       positive=True)
     dt_min_coef: float = _key(0.05, "-", "Smallest allowed dt as a fraction of h/c0; a smaller "
                               "CFL dt is raised to it and counted.", positive=True)
@@ -96,15 +96,15 @@ class ParticlesSection:
 @dataclass(frozen=True)
 class SchemeSection:
     delta: float = _key(0.1, "-", "Coefficient of the Fourtakas density-diffusion term "
-                        "(schemes.md §3; 0 = off).", minimum=0.0)
+                        "(docs/theory.md §3; 0 = off).", minimum=0.0)
     beta0: float = _key(15.0, "-", "Coefficient of the Riemann dissipation limiter "
-                        "(schemes.md §4.1).", minimum=0.0)
+                        "(docs/theory.md §4.1).", minimum=0.0)
     wall_acceleration: str = _key("auto", "-", "Include the wall acceleration in the dummy-wall "
                                   "pressure, p_w = sum (p_f + rho_f (g - a_w).r_wf) W / sum W "
                                   "(Adami et al. 2012). 'auto' = on for moving tanks; 'off' "
                                   "reproduces DualSPHysics+.", choices=("auto", "on", "off"))
     divergence: str = _key("none", "-", "Velocity-divergence error mitigation: 'vem' (Khayyer et "
-                           "al. 2023, schemes.md §5) or 'vem+' (the paper's VEM+: p_VEM plus the "
+                           "al. 2023, docs/theory.md §5) or 'vem+' (the paper's VEM+: p_VEM plus the "
                            "secondary pressure p_VEM-II of an explicit PPE, §12).",
                            choices=("none", "vem", "vem+"))
     vem_threshold: float = _key(0.05, "-", "Cap of |a_VEM| as a fraction of |a| (gravity "
@@ -113,7 +113,7 @@ class SchemeSection:
                                   "(the paper's eq. 2-4), 'secondary' with p_VEM-II alone.",
                                   choices=("sum", "secondary"))
     vem_plus_source: str = _key("fluid", "-", "VEM+: divergence in the PPE source, 'fluid' = "
-                                "VEM's fluid-neighbour divergence (schemes.md §5.1), 'all' = fluid "
+                                "VEM's fluid-neighbour divergence (docs/theory.md §5.1), 'all' = fluid "
                                 "and wall neighbours with the wall velocity (the divu diagnostic).",
                                 choices=("fluid", "all"))
     vem_plus_wall_vicinity: str = _key("dirichlet", "-", "VEM+: 'dirichlet' = p_VEM-II = 0 on "
@@ -121,15 +121,35 @@ class SchemeSection:
                                        "'solve' = they take the Jacobi step like inner "
                                        "particles (walls hold the Shepard average).",
                                        choices=("dirichlet", "solve"))
-    vem_plus_diagonal: str = _key("wc", "-", "VEM+: 'wc' = the weakly-compressible diagonal "
-                                  "1/(rho0 c0^2 dt^2) of schemes.md §12 option B; 'none' = the "
-                                  "literal PPE (option A).", choices=("wc", "none"))
+    vem_plus_diagonal: str = _key("auto", "-", "VEM+: 'wc' = the weakly-compressible diagonal "
+                                  "1/(rho0 c0^2 dt^2) (docs/theory.md §12.1, option B); 'none' = the "
+                                  "paper's eq. 4 as written (option A); 'auto' = 'wc' for the "
+                                  "one-sweep solver, 'none' for the converged one.",
+                                  choices=("auto", "wc", "none"))
+    vem_plus_gradient: str = _key("vem", "-", "VEM+: the acceleration of its pressure, 'vem' = "
+                                  "VEM's symmetric / tensile-instability-control form "
+                                  "(docs/theory.md §5.2), 'corrected' = the L-corrected "
+                                  "difference gradient -(1/rho) L sum V (P_j - P_i) grad W, exact "
+                                  "for linear P and blind to a constant one.",
+                                  choices=("vem", "corrected"))
+    vem_plus_solver: str = _key("jacobi1", "-", "VEM+: how eq. 4 is solved each step: "
+                                "'jacobi1' = one Jacobi sweep from the previous step's p_VEM-II "
+                                "(docs/theory.md §12); 'cg' = preconditioned conjugate gradients, "
+                                "warm-started from it, to vem_plus_tol (p = 0 on free-surface "
+                                "and splash particles, homogeneous Neumann at the walls).",
+                                choices=("jacobi1", "cg"))
+    vem_plus_tol: float = _key(1e-6, "-", "VEM+ with vem_plus_solver = 'cg': relative residual "
+                               "||b - A p|| / ||b|| to reach each step.", positive=True)
+    vem_plus_max_iter: int = _key(2000, "-", "VEM+ with vem_plus_solver = 'cg': at most this many "
+                                  "iterations a step (the step goes on with the last iterate; "
+                                  "the time series records iterations and residual).",
+                                  minimum=1)
     hpdc: bool = _key(False, "-", "Hyperbolic/parabolic divergence cleaning (Fourtakas et al. "
-                      "2023, schemes.md §6): the psi field, -grad psi in the momentum equation.")
-    vcs: bool = _key(False, "-", "Volume-conservation shifting (Khayyer et al. 2022, schemes.md "
+                      "2023, docs/theory.md §6): the psi field, -grad psi in the momentum equation.")
+    vcs: bool = _key(False, "-", "Volume-conservation shifting (Khayyer et al. 2023, docs/theory.md "
                      "§7): one Jacobi step per time step of the kernel-sum-density PPE.")
     shifting: str = _key("none", "-", "Particle shifting: 'ops' = optimized particle shifting "
-                         "(schemes.md §8.4).", choices=("none", "ops"))
+                         "(docs/theory.md §8.4).", choices=("none", "ops"))
     skin: float = _key(0.1, "h", "Extra width of the neighbour cells beyond 2h, so one sort per "
                        "step stays valid through the predictor (re-sorted if exceeded).",
                        positive=True)
@@ -206,6 +226,10 @@ class LimitsSection:
     max_lost_fraction: float = _key(0.01, "-", "The run stops (exit 3) when more than this "
                                     "fraction of the fluid particles has been removed.",
                                     minimum=0.0)
+    max_dt_min_steps: int = _key(1000, "-", "The run stops (exit 3) when the time step has "
+                                 "been raised to dt_min (time.dt_min_coef) in more than this "
+                                 "many steps: the CFL step collapsed, the flow is blowing up "
+                                 "(0 = never stop for it).", minimum=0)
     domain_margin: float = _key(0.05, "m", "Margin of the simulation domain around the swept "
                                 "tank; particles leaving the domain are removed.", minimum=0.0)
 
@@ -258,6 +282,12 @@ def _coerce(path, value, f):
     t = f.type if isinstance(f.type, type) else {"float": float, "int": int, "bool": bool,
                                                   "str": str, "tuple": tuple}[f.type]
     md = f.metadata
+    if isinstance(value, BareWord) and t is not str:
+        raise CaseError(f"{path}: {str(value)!r} is not a valid value; expected "
+                        f"{_type_name(t)} in TOML syntax (only string keys take a word "
+                        f"without quotes)")
+    if isinstance(value, BareWord):
+        value = str(value)
     if t is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise CaseError(f"{path}: expected a number, got {value!r}")
@@ -339,8 +369,39 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
     names = [p.name for p in case.probes] + [g.name for g in case.gauges]
     if len(set(names)) != len(names):
         raise CaseError("probes/gauges: names must be unique")
+    _check_inside_tank(case)
     derive(case)  # validates the combination of keys
     return case
+
+
+def _check_inside_tank(case: Case) -> None:
+    """Probes and gauges must lie in the tank (walls included): one outside would record
+    NaN for the whole run."""
+    tk = case.tank
+    tol = 1e-9 * max(tk.length, tk.height, tk.radius)
+    for i, pr in enumerate(case.probes):
+        if tk.shape == "rectangular":
+            inside = (tk.x_left - tol <= pr.x <= tk.x_left + tk.length + tol
+                      and -tol <= pr.z <= tk.height + tol)
+            where = (f"the tank is x in [{tk.x_left:g}, {tk.x_left + tk.length:g}] m, "
+                     f"z in [0, {tk.height:g}] m")
+        else:
+            inside = math.hypot(pr.x - tk.centre[0], pr.z - tk.centre[1]) <= tk.radius + tol
+            where = f"the tank is the circle of radius {tk.radius:g} m about {tk.centre}"
+        if not inside:
+            raise CaseError(f"probes[{i}] ({pr.name}): ({pr.x:g}, {pr.z:g}) m is outside "
+                            f"the tank ({where})")
+    for i, g in enumerate(case.gauges):
+        lo, hi = ((tk.x_left, tk.x_left + tk.length) if tk.shape == "rectangular" else
+                  (tk.centre[0] - tk.radius, tk.centre[0] + tk.radius))
+        if not lo - tol <= g.x <= hi + tol:
+            raise CaseError(f"gauges[{i}] ({g.name}): x = {g.x:g} m is outside the tank "
+                            f"(x in [{lo:g}, {hi:g}] m)")
+
+
+class BareWord(str):
+    """An override value that is not valid TOML (`--set scheme.divergence=vem`): taken as
+    a string only by string keys."""
 
 
 def parse_override(text: str):
@@ -354,7 +415,7 @@ def parse_override(text: str):
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
-        parsed = value.strip()
+        parsed = BareWord(value.strip())
     return parts, parsed
 
 

@@ -1,27 +1,39 @@
 """Diagnostics of the current state: the rows of OUT/timeseries.h5 and the particle fields.
 
-Sums over particles go through `domain.allsum` (float sums across ranks: diagnostics only,
-never fed back into the dynamics).
+Sums over particles are exact sums (`domain.exact_sums`, parsph.exactsum) and kernel sums at
+probe points are taken by the rank that owns the point's cell column, so every row is the
+same to the last bit on any rank count.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .case_setup import tank_bottom
-from .kernels import FLUID, LOST
+from .kernels import FLUID
 from .kernels.eos import tait_pressure
 from .kernels.fluid import dummy_wall_pressure
 from .kernels.probes import shepard_at_points
 
-SHEPARD_MIN = 0.5   # probes/gauges are valid where sum_j V_j W >= 0.5 (schemes.md §11)
+SHEPARD_MIN = 0.5   # probes/gauges are valid where sum_j V_j W >= 0.5 (docs/theory.md §11)
 
 BASE_VARIABLES = ["step", "dt", "n_fluid", "n_lost", "n_dt_min", "mass", "volume",
                   "kernel_density_mean", "potential_energy", "kinetic_energy", "divu_rms",
                   "divu_rms_inner", "divu_rms_surface", "cog_x", "cog_z"]
 
 
+# the converged VEM+ solve (scheme.vem_plus_solver = "cg"): iterations of the last step,
+# iterations since t = 0 (their difference between rows over the steps gives the mean), and
+# the relative residual reached
+SOLVER_VARIABLES = ["vem_plus_iterations", "vem_plus_iterations_total", "vem_plus_residual"]
+
+
+def converged_vem_plus(case):
+    return case.scheme.divergence == "vem+" and case.scheme.vem_plus_solver == "cg"
+
+
 def timeseries_variables(case):
-    return (BASE_VARIABLES + [f"pressure_{p.name}" for p in case.probes]
+    return (BASE_VARIABLES + (SOLVER_VARIABLES if converged_vem_plus(case) else [])
+            + [f"pressure_{p.name}" for p in case.probes]
             + [f"elevation_{g.name}" for g in case.gauges])
 
 
@@ -47,9 +59,14 @@ class Diagnostics:
         tait_pressure(rho, ph.rho0, d.B, ph.gamma, press)
         dummy_wall_pressure(p.pos, rho, press, p.kind, p.wall_acc, *s.cells(), s.inv_h,
                             s.w_a, s.support2, s.gx, s.gz, ph.rho0, d.B, 1.0 / ph.gamma)
+        s.domain.refresh_arrays(press, rho)   # halo walls lack neighbours beyond the halo
         return press, rho
 
     def shepard(self, points_tank, values, rho, include_walls):
+        """Kernel sums S and sum f V W at tank-frame points. Each point is summed by the
+        rank that owns its cell column, over owned and halo particles in (cell, gid)
+        order, so the sums are the one-rank sums bit for bit; `values` and `rho` need
+        their halo rows up to date."""
         s = self.s
         g = s.grid
         pts = s.motion.place(points_tank, s.time)[0] if s.motion.is_moving else points_tank
@@ -57,18 +74,24 @@ class Diagnostics:
         k = len(pts)
         sums = np.zeros(k)
         vals = np.zeros(k)
-        kind = s.p.kind
-        if s.domain.size > 1:   # halo copies are summed by their owners
-            kind = np.where(s.domain.owned(s.p), kind, LOST).astype(kind.dtype)
-        if k:
-            shepard_at_points(pts, s.p.pos, rho, s.p.mass, kind, values, include_walls,
-                              g.x0, g.z0, 1.0 / g.cell, s.domain.cell_start, g.ncx, g.ncz,
-                              s.inv_h, s.w_a, s.support2, vals, sums)
-        sums = s.domain.allsum(sums)
-        vals = s.domain.allsum(vals)
-        return sums, vals
+        if k == 0:
+            return sums, vals
+        mine = s.domain.points_owned(pts)
+        pick = np.flatnonzero(mine)
+        if len(pick):
+            part_sums = np.zeros(len(pick))
+            part_vals = np.zeros(len(pick))
+            shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.pos, rho, s.p.mass,
+                              s.p.kind, values, include_walls, g.x0, g.z0, 1.0 / g.cell,
+                              s.domain.cell_start, g.ncx, g.ncz, s.inv_h, s.w_a, s.support2,
+                              part_vals, part_sums)
+            sums[pick] = part_sums
+            vals[pick] = part_vals
+        return s.domain.from_owners(sums, mine), s.domain.from_owners(vals, mine)
 
     def row(self):
+        """One row of the time series. Sums over particles are exact sums (the same bits on
+        any rank count); each is a sum of per-particle terms computed element-wise."""
         s = self.s
         p, case, dom = s.p, s.case, s.domain
         own = dom.owned(p)
@@ -84,29 +107,34 @@ class Diagnostics:
         divu = p.divu[own][f]
         inner = cat == 3
         surf = (cat == 1) | (cat == 2) | (cat == 4)
-        ks = p.kernel_sum[own][f][inner] / s.rhoref
         z_ref = tank_bottom(case)
-        n_fluid = dom.allsum(int(f.sum()))
-        mass = dom.allsum(float(m.sum()))
+        n_fluid, n_inner, n_surf = (int(c) for c in dom.allsum(np.array(
+            [f.sum(), inner.sum(), surf.sum()], dtype=np.int64)))
+        div2 = divu * divu
+        (mass, volume, ks_sum, e_pot, e_kin, div2_all, div2_inner, div2_surf, mx,
+         mz) = dom.exact_sums([
+             m, m / rho, p.kernel_sum[own][f][inner] / s.rhoref,
+             m * s.d.g_abs * (X[:, 1] - z_ref), 0.5 * (m * (vel * vel).sum(axis=1)),
+             div2, div2[inner], div2[surf], m * X[:, 0], m * X[:, 1]])
 
-        def rms(x, count):
-            n = dom.allsum(int(count))
-            return float(np.sqrt(dom.allsum(float((x * x).sum())) / n)) if n else np.nan
+        def rms(total, count):
+            return float(np.sqrt(total / count)) if count else np.nan
 
-        n_inner = dom.allsum(int(inner.sum()))
         out = {
             "step": s.step_count, "dt": s.dt, "n_fluid": n_fluid, "n_lost": s.n_lost,
-            "n_dt_min": s.n_dt_min, "mass": mass,
-            "volume": dom.allsum(float((m / rho).sum())),
-            "kernel_density_mean": dom.allsum(float(ks.sum())) / n_inner if n_inner else np.nan,
-            "potential_energy": dom.allsum(float((m * s.d.g_abs * (X[:, 1] - z_ref)).sum())),
-            "kinetic_energy": dom.allsum(float(0.5 * (m * (vel * vel).sum(axis=1)).sum())),
-            "divu_rms": rms(divu, divu.size),
-            "divu_rms_inner": rms(divu[inner], inner.sum()),
-            "divu_rms_surface": rms(divu[surf], surf.sum()),
-            "cog_x": dom.allsum(float((m * X[:, 0]).sum())) / mass if mass else np.nan,
-            "cog_z": dom.allsum(float((m * X[:, 1]).sum())) / mass if mass else np.nan,
+            "n_dt_min": s.n_dt_min, "mass": mass, "volume": volume,
+            "kernel_density_mean": ks_sum / n_inner if n_inner else np.nan,
+            "potential_energy": e_pot, "kinetic_energy": e_kin,
+            "divu_rms": rms(div2_all, n_fluid),
+            "divu_rms_inner": rms(div2_inner, n_inner),
+            "divu_rms_surface": rms(div2_surf, n_surf),
+            "cog_x": mx / mass if mass else np.nan,
+            "cog_z": mz / mass if mass else np.nan,
         }
+        if converged_vem_plus(case):
+            out.update(vem_plus_iterations=s.ppe_iterations,
+                       vem_plus_iterations_total=s.ppe_iterations_total,
+                       vem_plus_residual=s.ppe_residual)
         press, rho_all = self.current_pressure()
         self.press = press
         if len(self.probe_points):

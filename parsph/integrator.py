@@ -1,4 +1,4 @@
-"""One symplectic time step (schemes.md §10.2) over the Domain interface.
+"""One symplectic time step (docs/theory.md §10.2) over the Domain interface.
 
     state at t^n, sorted, with its preinteraction (L, normals, categories, diagnostics)
     predictor:  walls at t^n       -> dummy-wall BC -> fluid interaction -> half-step update
@@ -23,11 +23,12 @@ from .kernels.eos import root_series, tait_pressure
 from .kernels.fluid import dummy_wall_pressure, fluid_interaction
 from .kernels.integration import corrector_update, predictor_update
 from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
-from .kernels.ppe import ppe_vicinity, pressure_sweep
+from .kernels.ppe import ppe_coefficients, ppe_vicinity, pressure_sweep
 from .kernels.shifting import ops_shift
 from .kernels.vcs import corrective_terms
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
+from .ppe_solve import conjugate_gradients
 
 LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
                 3: "left the domain", 4: "non-finite state"}
@@ -60,6 +61,13 @@ class Solver:
         self.ops = sch.shifting == "ops"
         self.want_ops_dt = self.ops
         self.shift_cap = derived.h / 20.0
+        diagonal = sch.vem_plus_diagonal
+        if diagonal == "auto":
+            diagonal = "none" if sch.vem_plus_solver == "cg" else "wc"
+        self.vem2_diagonal = 1.0 if diagonal == "wc" else 0.0
+        self.ppe_iterations = 0          # of the last converged VEM+ solve
+        self.ppe_iterations_total = 0    # since t = 0 (checkpointed)
+        self.ppe_residual = 0.0
         self.w_dp = wendland_w(case.particles.dp, self.inv_h, self.w_a)
         self.n0 = 0
         lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
@@ -69,7 +77,9 @@ class Solver:
         self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
         self.preinteraction()
         self.rhoref = float(rhoref) if rhoref is not None else self.initial_rhoref()
-        self.n_fluid_initial = int(domain.allsum(int((self.p.kind == FLUID).sum()))) + self.n_lost
+        own = domain.owned(self.p)    # halo copies are counted by their owners
+        self.n_fluid_initial = int(domain.allsum(int((self.p.kind[own] == FLUID).sum()))) \
+            + self.n_lost
         self.dt = float(dt) if dt is not None else self.stage_interaction()
 
     # ---- pieces of the step ----------------------------------------------------------
@@ -128,22 +138,26 @@ class Solver:
 
     def scheme_preinteraction(self, dt):
         """VEM / VEM+ pressures and acceleration, VCS pressure and shift, from the state at
-        t^n with the dt of the step being taken (schemes.md §10.2 P1)."""
+        t^n with the dt of the step being taken (docs/theory.md §10.2 P1)."""
         if self.divergence == "none" and not self.vcs:
             return
         p, d, ph, sc = self.p, self.d, self.case.physics, self.case.scheme
         nb = self.cells()
         vem2 = self.divergence == "vem+"
+        converged = vem2 and sc.vem_plus_solver == "cg"
+        warm_start = p.p_vem2.copy() if converged else None
         pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
                        self.f_coef, self.support2, d.c0, dt, ph.rho0, self.rhoref,
-                       p.kernel_sum, self.vcs, vem2, sc.vem_plus_source == "all",
-                       sc.vem_plus_wall_vicinity == "solve",
-                       1.0 if sc.vem_plus_diagonal == "wc" else 0.0, p.divu,
-                       p.p_vcs, p.p_vem2, p.divu_fluid,
+                       p.kernel_sum, self.vcs, vem2 and not converged,
+                       sc.vem_plus_source == "all", sc.vem_plus_wall_vicinity == "solve",
+                       self.vem2_diagonal, p.divu, p.p_vcs, p.p_vem2, p.divu_fluid,
                        p.p_vem, p.ppe_new, p.ppe_new2)
         self.domain.refresh(p, "ppe_new", "ppe_new2")
         ppe_vicinity(p.pos, p.kind, p.cat, *nb, d.support, p.ppe_new, p.ppe_new2, p.p_vcs,
                      p.p_vem2)
+        if converged:
+            p.p_vem2[:] = warm_start
+            self.solve_vem_plus(dt)
         if vem2 and self.case.scheme.vem_plus_pressure == "sum":
             np.add(p.p_vem, p.p_vem2, out=p.p_corr)
         elif vem2:
@@ -153,7 +167,32 @@ class Solver:
         self.domain.refresh(p, "p_corr", "p_vcs", "p_vem2")
         corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, self.inv_h,
                          self.f_coef, self.support2, self.divergence != "none", p.p_corr,
+                         vem2 and sc.vem_plus_gradient == "corrected",
                          self.vcs, p.p_vcs, dt, self.shift_cap, p.acc_vem, p.shift)
+
+    def solve_vem_plus(self, dt):
+        """p_VEM-II from the paper's eq. 4 solved to vem_plus_tol by conjugate gradients
+        (kernels.ppe, ppe_solve), warm-started from the previous step's p_VEM-II, with the
+        same source and Dirichlet set as the one-sweep solver."""
+        p, d, sc = self.p, self.d, self.case.scheme
+        nb_start, nb_index = self.cells()
+        coef = np.empty(len(nb_index))
+        diag = np.empty(p.n)
+        ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, self.inv_h,
+                         self.f_coef, self.support2, coef, diag)
+        dirichlet = (p.cat == 0) | (p.cat == 1)
+        if sc.vem_plus_wall_vicinity == "dirichlet":
+            dirichlet |= p.cat == 4
+        unknown = (p.kind == FLUID) & ~dirichlet
+        source = p.divu if sc.vem_plus_source == "all" else p.divu_fluid
+        b = np.where(unknown, -source / dt, 0.0)
+        d_extra = self.vem2_diagonal / (self.case.physics.rho0 * d.c0 * d.c0 * dt * dt)
+        report = conjugate_gradients(self.domain, self.domain.owned(p), nb_start, nb_index,
+                                     coef, diag, d_extra, unknown, b, p.p_vem2,
+                                     sc.vem_plus_tol, sc.vem_plus_max_iter)
+        self.ppe_iterations = report.iterations
+        self.ppe_iterations_total += report.iterations
+        self.ppe_residual = report.residual
 
     def initial_rhoref(self):
         """rhoref = max over fluid of the kernel-sum density at t = 0 (§2.3)."""
@@ -195,9 +234,15 @@ class Solver:
         dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf
         dt2 = d.h / (max(d.c0, 10.0 * vel_max) + d.h * visc_max)
         dt = self.case.time.cfl * min(dt1, dt2)
-        if dt < d.dt_min:
+        if not dt >= d.dt_min:     # also a NaN
             self.n_dt_min += 1
             dt = d.dt_min
+            limit = self.case.limits.max_dt_min_steps
+            if limit and self.n_dt_min > limit:
+                raise RunStopped(f"the time step collapsed: dt raised to dt_min = "
+                                 f"{d.dt_min:.3e} s in {self.n_dt_min} steps, more than "
+                                 f"limits.max_dt_min_steps = {limit} (max |a| = {ace_max:.3g} "
+                                 f"m/s^2, max |u| = {vel_max:.3g} m/s)")
         return dt
 
     # ---- the step ----------------------------------------------------------------------

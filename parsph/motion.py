@@ -436,9 +436,15 @@ class TankMotion:
         """Inverse of :meth:`place` for positions: X = R^T (x - p - s) + p."""
         t = float(t)
         x = np.asarray(x, dtype=np.float64)
-        R = self.rotation(t)
+        th = float(self.angle(t)[0])
+        c, sn = math.cos(th), math.sin(th)
         s = self.offset(t)[0]
-        return (x - self.pivot - s) @ R + self.pivot
+        d0 = x[:, 0] - self.pivot[0] - s[0]
+        d1 = x[:, 1] - self.pivot[1] - s[1]
+        X = np.empty_like(x)     # element-wise, as in place(): the same bits on any split
+        X[:, 0] = c * d0 + sn * d1 + self.pivot[0]
+        X[:, 1] = -sn * d0 + c * d1 + self.pivot[1]
+        return X
 
     def rotate_vectors(self, n, t):
         """Rotate tank-frame vectors (e.g. wall normals) to the world frame: R n."""

@@ -4,24 +4,28 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import os
+import re
 import time as wallclock
 from pathlib import Path
 
 from . import __version__
-from .case_setup import build_grid, build_motion, build_particles
-from .config import Case, case_to_dict, derive, to_toml
+from .case_setup import build_grid, build_motion, build_particles, check_case_inputs
+from .config import Case, CaseError, case_to_dict, derive, to_toml
 from .diagnostics import Diagnostics, timeseries_variables
-from .integrator import Solver
+from .integrator import RunStopped, Solver
 from .io.checkpoint import (CHECKPOINT_DIR, checkpoint_header, checkpoint_name, list_checkpoints,
-                            prune_checkpoints, write_checkpoint)
+                            prune_checkpoints, read_checkpoint, write_checkpoint)
 from .io.fields import write_fields
-from .io.state import StateFileError, write_state
-from .io.timeseries import TimeseriesWriter
+from .io.state import (StateFileError, WriteError, describe_write_error, write_error,
+                       write_state, write_text_atomic)
+from .io.timeseries import TimeseriesDamaged, TimeseriesWriter
 from .kernels import FLUID
-from .parallel import make_domain, world
+from .parallel import make_domain
 from .particles import ParticleSet
 from .restart import (STOP_NAMES, STOP_NONE, STOP_WALL_BUDGET, StopSignals,
                       case_from_checkpoint, newest_valid_checkpoint)
+from .rundir import RunDirError, lock_existing_run, prepare_new_run
 from .schemes import scheme_label
 
 
@@ -65,32 +69,73 @@ class Schedule:
 
 
 class Logger:
-    """OUT/log.txt and stdout, from rank 0 only (`active` False elsewhere)."""
+    """OUT/log.txt and stdout, from rank 0 only (`active` False elsewhere). A log file
+    that can no longer be written (a full disk) is given up with one warning on stdout;
+    the run itself decides what a full disk means for it."""
 
     def __init__(self, path, echo=True, active=True):
         self.active = active
-        self.file = open(path, "a", buffering=1) if active else None
+        self.file = None
+        if active:
+            try:
+                self.file = open(path, "a", buffering=1)
+            except OSError as e:
+                raise write_error(path, e) from None
         self.echo = echo and active
 
     def __call__(self, msg):
         if not self.active:
             return
-        self.file.write(msg + "\n")
+        self.write_file(msg)
         if self.echo:
             print(msg, flush=True)
 
+    def write_file(self, msg):
+        if self.file is None:
+            return
+        try:
+            self.file.write(msg + "\n")
+        except OSError as e:
+            print(f"warning: cannot write {self.file.name} any more "
+                  f"({describe_write_error(e)})", flush=True)
+            with contextlib.suppress(OSError):
+                self.file.close()
+            self.file = None
+
     def close(self):
         if self.file:
-            self.file.close()
+            with contextlib.suppress(OSError):
+                self.file.close()
+            self.file = None
+
+
+def on_root(domain, fn, catch=(WriteError, RunDirError, StateFileError, CaseError)):
+    """fn() on rank 0 (its result there, None elsewhere). An error of the types `catch`
+    on rank 0 is raised on every rank, same type and message, so that no rank goes on to
+    wait in a collective call for one that stopped."""
+    result, error = None, None
+    if domain.rank == 0:
+        try:
+            result = fn()
+        except catch as e:
+            error = (type(e), str(e))
+    shared = domain.first_error(error)
+    if shared is not None:
+        raise shared[0](shared[1])
+    return result
+
+
+def failed_state_name(step: int) -> str:
+    return f"failed_{int(step):09d}.h5"
 
 
 def build_solver(case: Case, domain=None, checkpoint=None):
     """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
+    domain = domain or make_domain()
     d = derive(case)
     particles = build_particles(case, d)
     motion = build_motion(case)
     grid = build_grid(case, d, particles.pos_ref, motion)   # from the initial layout only
-    domain = domain or make_domain()
     domain.set_grid(grid)
     if checkpoint is None:
         return Solver(case, d, particles, motion, domain)
@@ -99,23 +144,42 @@ def build_solver(case: Case, domain=None, checkpoint=None):
     domain.start_distributed()
     s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"], step=a["step"],
                dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"], resumed=True)
-    s.n_dt_min = int(a["n_dt_min"])
-    s.n_fluid_initial = int(a["n_fluid_initial"])
+    s.n_dt_min = int(a["n_dt_min"])   # (n_fluid_initial is recomputed: fluid + lost)
+    s.ppe_iterations_total = int(a.get("ppe_iterations_total", 0))
     return s
 
 
 class Run:
     """A run from t = 0 (`Run(case, out)`), or continued from a checkpoint
-    (`Run.restart(out, overrides)`)."""
+    (`Run.restart(out, overrides)`).
 
-    def __init__(self, case: Case, out_dir, echo=True, resume=None, domain=None):
+    The output directory is locked for the life of the run (parsph.rundir); a new run
+    refuses a directory that holds a run unless `overwrite`. Everything about the case
+    that can be wrong (motion file, geometry, probes) is checked before any file is made.
+    """
+
+    def __init__(self, case: Case, out_dir, echo=True, resume=None, domain=None,
+                 overwrite=False, lock=None, new_timeseries=False):
         self.case = case
         self.out = Path(out_dir)
-        self.root = world()[0] == 0
-        if self.root:
-            self.out.mkdir(parents=True, exist_ok=True)
-            (self.out / "run.toml").write_text(resolved_case_toml(case))
-        self.log = Logger(self.out / "log.txt", echo=echo, active=self.root)
+        domain = domain or make_domain()
+        self.root = domain.rank == 0
+        self.lock = lock
+        check_case_inputs(case)
+        if resume is None:
+            self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite))
+        try:
+            self._start(case, echo, resume, domain, new_timeseries)
+        except BaseException:
+            self.release()
+            raise
+
+    def _start(self, case, echo, resume, domain, new_timeseries):
+        if resume is None:
+            on_root(domain, lambda: write_text_atomic(self.out / "run.toml",
+                                                      resolved_case_toml(case)))
+        self.log = on_root(domain, lambda: Logger(self.out / "log.txt", echo=echo)) or \
+            Logger(None, active=False)
         self.label = scheme_label(case)
         t0 = wallclock.perf_counter()
         self.solver = build_solver(case, domain, resume and (resume[1], resume[2]))
@@ -135,8 +199,6 @@ class Run:
             self.log(f"fluid particles per rank at t = {s.time:g} s: "
                      + " ".join(map(str, per_rank)))
         self.diag = Diagnostics(s)
-        attrs = {"case": case.case.name, "label": self.label, "code_version": __version__,
-                 "derived": json.loads(json.dumps(s.d.__dict__))}
         out, ck = case.output, case.checkpoint
         self.ts_schedule = Schedule(out.timeseries_every)
         self.fields_schedule = Schedule(out.fields_every)
@@ -144,6 +206,7 @@ class Run:
         self.field_index = 0
         self.rows = 0
         self.last_row_time = -math.inf
+        self.last_field_time = -math.inf
         if resume:
             r = resume[2]["run"]
             self.ts_schedule.resumed(r["timeseries_every"], r["timeseries_next"], s.time)
@@ -152,53 +215,89 @@ class Run:
             self.field_index = int(r["field_index"])
             self.rows = int(r["rows"])
             self.last_row_time = float(r["last_row_time"])
+            self.last_field_time = float(r.get("last_field_time", -math.inf))
         else:
             self.ckpt_schedule.advance(s.time)     # no checkpoint of the initial state
-        self.ts = None
-        if self.root:
-            self.ts = TimeseriesWriter(self.out / "timeseries.h5", timeseries_variables(case),
-                                       attrs, resume_rows=self.rows if resume else None)
+        self.ts = on_root(domain, lambda: self._open_timeseries(resume, new_timeseries))
         self.last_checkpoint_step = s.step_count if resume else -1
         self.last_checkpoint = resume[0] if resume else None
 
+    def _open_timeseries(self, resume, new_timeseries):
+        s = self.solver
+        attrs = {"case": self.case.case.name, "label": self.label,
+                 "code_version": __version__, "derived": json.loads(json.dumps(s.d.__dict__))}
+        path = self.out / "timeseries.h5"
+        variables = timeseries_variables(self.case)
+        if resume and new_timeseries:
+            if path.exists():
+                kept = path.with_name(f"timeseries.h5.before-step-{s.step_count}")
+                os.replace(path, kept)
+                self.log(f"restart --new-timeseries: the old time series is kept as {kept}; "
+                         f"the new one starts after t = {s.time:.6f} s")
+            self.rows = 0
+            return TimeseriesWriter(path, variables, attrs)
+        if not resume:
+            return TimeseriesWriter(path, variables, attrs)
+        try:
+            return TimeseriesWriter(path, variables, attrs, resume_rows=self.rows)
+        except TimeseriesDamaged as e:
+            raise StateFileError(f"{e}: it cannot be continued at the checkpoint's row "
+                                 f"{self.rows}; continue with `parsph restart {self.out} "
+                                 f"--new-timeseries` (keeps the old file beside the new "
+                                 f"one)") from None
+
     @classmethod
-    def restart(cls, out_dir, overrides=(), echo=True):
+    def restart(cls, out_dir, overrides=(), echo=True, new_timeseries=False):
         """Continue the run in `out_dir` from its newest intact checkpoint, on this job's
         rank count; `overrides` may change only what restart.RESTARTABLE_* allow."""
         domain = make_domain()
-        warnings = []
-        say = print if domain.rank == 0 else (lambda *a, **k: None)
+        lock = on_root(domain, lambda: lock_existing_run(out_dir))
+        try:
+            warnings = []
+            say = print if domain.rank == 0 else (lambda *a, **k: None)
 
-        def warn(msg):
-            warnings.append(msg)
-            say(msg, flush=True)
+            def warn(msg):
+                warnings.append(msg)
+                say(msg, flush=True)
 
-        path, rows, attrs = newest_valid_checkpoint(out_dir, domain, warn)
-        _, case = case_from_checkpoint(attrs, overrides, str(Path(out_dir).resolve()))
-        run = cls(case, out_dir, echo=echo, resume=(path, rows, attrs), domain=domain)
+            path, rows, attrs = newest_valid_checkpoint(out_dir, domain, warn)
+            _, case = case_from_checkpoint(attrs, overrides, str(Path(out_dir).resolve()))
+            check_restart_end(case, attrs)
+            run = cls(case, out_dir, echo=echo, resume=(path, rows, attrs), domain=domain,
+                      lock=lock, new_timeseries=new_timeseries)
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
         for msg in warnings:
-            if run.log.file:
-                run.log.file.write(msg + "\n")
+            run.log.write_file(msg)
         return run
 
     def write_outputs(self, final=False):
+        """The time-series row and the field snapshot that are due (at the end: those of
+        the final state, unless already written at this time)."""
         s = self.solver
-        if self.ts_schedule.due(s.time) or (final and s.time > self.last_row_time):
+        row_due = self.ts_schedule.due(s.time)
+        if row_due or (final and s.time > self.last_row_time):
             row = self.diag.row()
-            if self.ts is not None:
-                self.ts.append(s.time, row)
+            on_root(s.domain, lambda: self.ts.append(s.time, row))
             self.rows += 1
             self.last_row_time = s.time
-            if self.ts_schedule.due(s.time):
+            if row_due:
                 self.ts_schedule.advance(s.time)
-        if self.fields_schedule.due(s.time) or final:
-            fields = self.diag.fields()
-            if self.root:
-                write_fields(self.out, self.field_index, s.time, fields)
-            self.field_index += 1
-            if self.fields_schedule.due(s.time):
+        fields_due = self.fields_schedule.due(s.time)
+        if fields_due or (final and s.time > self.last_field_time):
+            self.write_snapshot()
+            if fields_due:
                 self.fields_schedule.advance(s.time)
         self.diag.press = None
+
+    def write_snapshot(self):
+        s = self.solver
+        fields = self.diag.fields()
+        on_root(s.domain, lambda: write_fields(self.out, self.field_index, s.time, fields))
+        self.field_index += 1
+        self.last_field_time = s.time
 
     def final_state(self):
         s = self.solver
@@ -214,6 +313,7 @@ class Run:
         return {
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
+            "ppe_iterations_total": s.ppe_iterations_total,
             "label": self.label, "code_version": __version__, "ranks": s.domain.size,
             "case_toml": to_toml(case_to_dict(self.case)),
             "motion": {"prescribed": "positions, velocities and accelerations of the walls "
@@ -225,27 +325,50 @@ class Run:
                     "checkpoint_every": self.ckpt_schedule.every,
                     "checkpoint_next": self.ckpt_schedule.next_index,
                     "field_index": self.field_index, "rows": self.rows,
-                    "last_row_time": self.last_row_time}}
+                    "last_row_time": self.last_row_time,
+                    "last_field_time": self.last_field_time}}
 
     def write_checkpoint(self):
         """Checkpoint the state at the end of the current step (collective)."""
         s = self.solver
         if self.last_checkpoint_step == s.step_count:
             return self.last_checkpoint
+        # the schedule first: the checkpoint records where it continues
+        if self.ckpt_schedule.due(s.time):
+            self.ckpt_schedule.advance(s.time)
         path = self.out / CHECKPOINT_DIR / checkpoint_name(s.step_count)
         own = s.domain.owned(s.p)
         rows = {k: v[own] for k, v in s.p.state().items()}
+        keep = self.case.checkpoint.keep
         t0 = wallclock.perf_counter()
+        # make room first (the newest stays until the new one is in place), then write
+        on_root(s.domain, lambda: prune_checkpoints(self.out, max(keep - 1, 1)))
         write_checkpoint(path, s.domain, rows, self.checkpoint_attrs())
-        if self.root:
-            prune_checkpoints(self.out, self.case.checkpoint.keep)
+        on_root(s.domain, lambda: prune_checkpoints(self.out, keep))
         self.log(f"checkpoint {path} at t = {s.time:.6f} s, step {s.step_count} "
                  f"({wallclock.perf_counter() - t0:.2f} s)")
         self.last_checkpoint_step = s.step_count
         self.last_checkpoint = path
-        if self.ckpt_schedule.due(s.time):
-            self.ckpt_schedule.advance(s.time)
         return path
+
+    def write_failure(self, reason):
+        """After a physics stop: the state of the failing step as OUT/failed_<step>.h5
+        (checkpoint format, marked not restartable), a field snapshot and the reason in
+        log.txt, for `parsph status` and for diagnosis."""
+        s = self.solver
+        self.log(f"FAILED at t = {s.time:.6f} s, step {s.step_count}: {reason}")
+        path = self.out / failed_state_name(s.step_count)
+        own = s.domain.owned(s.p)
+        attrs = dict(self.checkpoint_attrs(), restartable=0, failure=reason)
+        try:
+            write_checkpoint(path, s.domain, {k: v[own] for k, v in s.p.state().items()},
+                             attrs)
+            self.write_snapshot()
+            self.log(f"state of the failing step in {path}, field snapshot "
+                     f"{self.field_index - 1} in {self.out / 'fields'} (t = {s.time:.6f} s); "
+                     f"removed particles have kind 2")
+        except WriteError as e:
+            self.log(f"could not write the failed state: {e}")
 
     def stop_request(self, wall_start, last_ckpt_wall):
         """(stop code, wall checkpoint due), agreed by all ranks."""
@@ -262,7 +385,21 @@ class Run:
     def run(self, t_end=None, signals=None):
         """Step to t_end (or max_steps); returns the stop code (0 = reached the end).
         `signals`: a StopSignals the caller installed for the whole process (the CLI);
-        by default the handlers are installed for the run loop only."""
+        by default the handlers are installed for the run loop only. A physics stop
+        (RunStopped) writes the failed state first; a failed write (WriteError) stops
+        every rank; both are raised on to the caller."""
+        try:
+            return self._run(t_end, signals)
+        except RunStopped as e:
+            self.write_failure(str(e))
+            raise
+        except WriteError as e:
+            self.log(f"STOPPED: {e}; the newest checkpoint is {self.last_checkpoint}")
+            raise
+        finally:
+            self.close()
+
+    def _run(self, t_end, signals):
         s = self.solver
         t_end = self.case.time.t_end if t_end is None else t_end
         max_steps = self.case.time.max_steps
@@ -302,25 +439,35 @@ class Run:
             self.log(f"stopped on {STOP_NAMES[stop]} at t = {s.time:.6f} s, step "
                      f"{s.step_count}: {rate}; checkpoint {self.last_checkpoint}; continue "
                      f"with: parsph restart {self.out}")
-            self.close()
             return stop
         if self.case.checkpoint.at_end:
             self.write_checkpoint()
         self.write_outputs(final=True)
         fields, attrs = self.final_state()
-        if self.root:
-            write_state(self.out / "final.h5", fields, attrs)
-        self.log(f"done: t = {s.time:.6f} s, {rate}, "
+        on_root(s.domain, lambda: write_state(self.out / "final.h5", fields, attrs))
+        ended = (f"t = {s.time:.6f} s" if s.time >= t_end else
+                 f"time.max_steps = {max_steps} reached at t = {s.time:.6f} s < t_end = "
+                 f"{t_end:g} s (continue with: parsph restart {self.out} --set "
+                 f"time.max_steps=0)")
+        self.log(f"done: {ended}, {rate}, "
                  f"{s.n_lost} particles lost, {s.n_dt_min} steps at dt_min, "
                  f"{s.domain.n_migrated} migrations, {s.domain.n_rebalances} re-cuts; "
                  f"final state {self.out / 'final.h5'}")
-        self.close()
         return STOP_NONE
 
     def close(self):
-        if self.ts is not None:
-            self.ts.close()
-        self.log.close()
+        if getattr(self, "ts", None) is not None:
+            with contextlib.suppress(WriteError):
+                self.ts.close()
+            self.ts = None
+        if getattr(self, "log", None) is not None:
+            self.log.close()
+        self.release()
+
+    def release(self):
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
 
     def progress(self, elapsed, steps, sim_elapsed, t_end):
         s = self.solver
@@ -333,6 +480,19 @@ class Run:
                  f"re-cuts)  ETA {format_duration(eta)}")
 
 
+def check_restart_end(case: Case, attrs):
+    """CaseError when a restart would take no step: the checkpoint is at or past the end
+    the (possibly overridden) case asks for."""
+    t, step = float(attrs["time"]), int(attrs["step"])
+    t_end, max_steps = case.time.t_end, case.time.max_steps
+    if t_end <= t:
+        raise CaseError(f"time.t_end = {t_end:g} s: the checkpoint is at t = {t:.6f} s "
+                        f"already; give a later --t-end to continue")
+    if max_steps and max_steps <= step:
+        raise CaseError(f"time.max_steps = {max_steps}: the checkpoint is at step {step} "
+                        f"already; give --set time.max_steps=0 (no limit) or a larger one")
+
+
 def format_duration(seconds):
     if not math.isfinite(seconds):
         return "?"
@@ -342,18 +502,51 @@ def format_duration(seconds):
     return f"{h}:{m:02d}:{sec:02d}"
 
 
+def failed_states(out_dir):
+    """[(step, path)] of the failed-state files of a run, newest first."""
+    found = [(int(m.group(1)), p) for p in Path(out_dir).glob("failed_*.h5")
+             if (m := re.match(r"^failed_(\d+)\.h5$", p.name))]
+    return sorted(found, reverse=True)
+
+
+STATUS_FINISHED, STATUS_UNFINISHED, STATUS_FAILED = 0, 1, 3
+
+
 def run_status(out_dir):
-    """(finished, one line) for the run in `out_dir`, from its newest intact checkpoint:
-    finished when that checkpoint is at or past the end its case asks for."""
+    """(exit code, one line) for the run in `out_dir`: STATUS_FINISHED when its newest
+    intact checkpoint is at the end its case asks for (t_end, or time.max_steps: then the
+    line says how to go on), STATUS_UNFINISHED when it can be continued, STATUS_FAILED
+    after a physics stop. A checkpoint counts as intact when it reads back with its
+    checksums, as `restart` reads it. StateFileError when there is neither."""
     import tomllib
+    from .parallel import SerialDomain
+    newest = None
     for _, path in list_checkpoints(out_dir):
+        try:
+            _, a = read_checkpoint(path, SerialDomain(None))
+        except StateFileError:
+            continue
+        newest = (path, a)
+        break
+    for step, path in failed_states(out_dir):
+        if newest is not None and newest[1]["step"] > step:
+            break
         try:
             a = checkpoint_header(path)
         except StateFileError:
             continue
-        tm = tomllib.loads(a["case_toml"]).get("time", {})
-        t_end, max_steps = float(tm.get("t_end", 0.0)), int(tm.get("max_steps", 0))
-        finished = a["time"] >= t_end or bool(max_steps and a["step"] >= max_steps)
-        return finished, (f"{'finished' if finished else 'unfinished'}: t = {a['time']:.6f}"
-                          f" / {t_end:g} s, step {a['step']}, newest checkpoint {path}")
-    raise StateFileError(f"{out_dir}: no intact checkpoint")
+        return STATUS_FAILED, (f"failed at t = {a['time']:.6f} s, step {a['step']}: "
+                               f"{a.get('failure', 'unknown reason')} (state in {path})")
+    if newest is None:
+        raise StateFileError(f"{out_dir}: no intact checkpoint")
+    path, a = newest
+    tm = tomllib.loads(a["case_toml"]).get("time", {})
+    t_end, max_steps = float(tm.get("t_end", 0.0)), int(tm.get("max_steps", 0))
+    where = f"t = {a['time']:.6f} / {t_end:g} s, step {a['step']}, newest checkpoint {path}"
+    if a["time"] >= t_end:
+        return STATUS_FINISHED, f"finished: {where}"
+    if max_steps and a["step"] >= max_steps:
+        return STATUS_FINISHED, (f"stopped at time.max_steps = {max_steps} before t_end: "
+                                 f"{where}; continue with `parsph restart {out_dir} --set "
+                                 f"time.max_steps=0`")
+    return STATUS_UNFINISHED, f"unfinished: {where}"

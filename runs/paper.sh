@@ -3,10 +3,12 @@
 # interrupted run continues where it stopped when this script is started again (a finished
 # run is skipped). Results go to out/paper/<name>/.
 #
-#   bash runs/paper.sh [spheric|soundspeed|circular12|circular50|all|RUN ...]  (NP=2 default)
+#   bash runs/paper.sh [spheric|soundspeed|circular12|vemcg|circular50|all|RUN ...]  (NP=2 default)
 #
 # RUN is one run's name (spheric10-dR, spheric10-all, spheric10-dR-c30, spheric10-dR-c40,
-# circ12-dR, circ12-vem-hpdc, circ12-vem+-hpdc, circ50-dR, circ50-vcs, circ50-ops,
+# circ12-dR, circ12-vem-hpdc, circ12-vem+-hpdc, the converged VEM+ runs circ12-vem+cg-hpdc,
+# circ12-vem+cg-hpdc-nocap, circ12-vem+cg2-hpdc (p_VEM-II alone), circ12-vem+cg2-hpdc-nocap,
+# circ50-dR, circ50-vcs, circ50-ops,
 # circ50-ops-vcs, and spheric10-all-dp2, the resolution study, which `all` leaves out), so
 # two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
@@ -27,6 +29,8 @@ OUT=${OUT:-out/paper}
 ALL_ON=(--set 'scheme.divergence="vem+"' --set scheme.hpdc=true --set scheme.vcs=true
         --set 'scheme.shifting="ops"')
 CKPT=(--set checkpoint.every_wall_time=600 --set checkpoint.every_sim_time=1.0)
+# VEM+ as the paper writes it: eq. 4 solved to convergence each step (issue 13)
+VEMCG=(--set 'scheme.divergence="vem+"' --set scheme.hpdc=true --set 'scheme.vem_plus_solver="cg"')
 
 launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finished
   local name=$1 case=$2
@@ -44,7 +48,8 @@ launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finish
     NUMBA_NUM_THREADS=1 "${cmd[@]}" restart "$out"
   else
     echo "== $name: starting"
-    NUMBA_NUM_THREADS=1 "${cmd[@]}" run "$case" -o "$out" "${CKPT[@]}" "$@"
+    # --overwrite: a start that never reached its first checkpoint cannot be continued
+    NUMBA_NUM_THREADS=1 "${cmd[@]}" run "$case" -o "$out" --overwrite "${CKPT[@]}" "$@"
   fi
 }
 
@@ -64,6 +69,10 @@ run_one() {   # run_one NAME: the case and switches of one named run
     circ12-dR)       launch "$1" "${CIRC12[@]}" ;;
     circ12-vem-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem"' --set scheme.hpdc=true ;;
     circ12-vem+-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem+"' --set scheme.hpdc=true ;;
+    circ12-vem+cg-hpdc) launch "$1" "${CIRC12[@]}" "${VEMCG[@]}" ;;
+    circ12-vem+cg-hpdc-nocap) launch "$1" "${CIRC12[@]}" "${VEMCG[@]}" --set scheme.vem_threshold=0 ;;
+    circ12-vem+cg2-hpdc) launch "$1" "${CIRC12[@]}" "${VEMCG[@]}" --set 'scheme.vem_plus_pressure="secondary"' ;;
+    circ12-vem+cg2-hpdc-nocap) launch "$1" "${CIRC12[@]}" "${VEMCG[@]}" --set 'scheme.vem_plus_pressure="secondary"' --set scheme.vem_threshold=0 ;;
     circ50-dR)       launch "$1" "${CIRC50[@]}" ;;
     circ50-vcs)      launch "$1" "${CIRC50[@]}" --set scheme.vcs=true ;;
     circ50-ops)      launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' ;;
@@ -75,6 +84,8 @@ run_one() {   # run_one NAME: the case and switches of one named run
 GROUP_spheric=(spheric10-dR spheric10-all)
 GROUP_soundspeed=(spheric10-dR-c30 spheric10-dR-c40)
 GROUP_circular12=(circ12-dR circ12-vem-hpdc circ12-vem+-hpdc)
+GROUP_vemcg=(circ12-vem+cg-hpdc circ12-vem+cg-hpdc-nocap circ12-vem+cg2-hpdc
+             circ12-vem+cg2-hpdc-nocap)
 GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
 
 [ $# -gt 0 ] || set -- all
@@ -83,9 +94,10 @@ for arg in "$@"; do
     spheric) names=("${GROUP_spheric[@]}") ;;
     soundspeed) names=("${GROUP_soundspeed[@]}") ;;
     circular12) names=("${GROUP_circular12[@]}") ;;
+    vemcg) names=("${GROUP_vemcg[@]}") ;;
     circular50) names=("${GROUP_circular50[@]}") ;;
     all) names=("${GROUP_spheric[@]}" "${GROUP_soundspeed[@]}" "${GROUP_circular12[@]}"
-                "${GROUP_circular50[@]}") ;;
+                "${GROUP_vemcg[@]}" "${GROUP_circular50[@]}") ;;
     -h|--help) sed -n '2,/^[^#]/p' "$0" | grep '^#'; exit 0 ;;
     *) names=("$arg") ;;
   esac

@@ -20,6 +20,8 @@ SETS=${SETS:-}                        # extra overrides, space separated, no spa
                                       #   SETS='time.t_end=5 checkpoint.every_sim_time=0.5'
 T_END=${T_END:-}                      # simulated end time [s] (--t-end); empty = the case's
 ACTION=${ACTION:-run}                 # run = start CASE into OUT; restart = continue OUT
+OVERWRITE=${OVERWRITE:-0}             # 1 = ACTION=run replaces a run that OUT holds
+                                      # (parsph run --overwrite); 0 = such an OUT is refused
 ENV_SCRIPT=${ENV_SCRIPT:-scripts/env.sh}   # sourced first (venv, MPI settings); on a cluster
                                       # put your `module load ...` there or in your own file
 SRUN_ARGS=${SRUN_ARGS:-}              # extra srun options, e.g. '--mpi=pmix'
@@ -36,7 +38,8 @@ args=()
 for kv in $SETS; do args+=(--set "$kv"); done
 [ -n "$T_END" ] && args+=(--t-end "$T_END")
 case "$ACTION" in
-  run)     cmd=(run "$CASE" -o "$OUT" "${args[@]}") ;;
+  run)     cmd=(run "$CASE" -o "$OUT" "${args[@]}")
+           [ "$OVERWRITE" = 1 ] && cmd+=(--overwrite) ;;
   restart) cmd=(restart "$OUT" "${args[@]}") ;;
   *) echo "run.sbatch: ACTION must be run or restart, not '$ACTION'" >&2; exit 1 ;;
 esac

@@ -53,20 +53,15 @@ def assert_identical(a, b):
                               for d in bad)
 
 
-# Diagnostics that are float sums over particles: summed per rank, then across ranks, so
-# their last bits depend on the rank count (never fed back into the dynamics).
-FLOAT_SUMS = ("mass", "volume", "kernel_density_mean", "potential_energy", "kinetic_energy",
-              "divu_rms", "divu_rms_inner", "divu_rms_surface", "cog_x", "cog_z")
-
-
 def assert_timeseries_match(a, b):
+    """The time series of two runs are equal to the last bit, every variable and every row
+    (the diagnostics sum exactly and probes are summed by one rank: parsph promises the
+    same answer on any rank count)."""
     ta, tb = open_run(a), open_run(b)
     assert np.array_equal(ta["time"], tb["time"])
+    assert set(ta.data_vars) == set(tb.data_vars)
     for v in ta.data_vars:
         x, y = ta[v].values, tb[v].values
-        if v in FLOAT_SUMS or v.startswith("pressure_") or v.startswith("elevation_"):
-            np.testing.assert_allclose(x, y, rtol=1e-11, atol=1e-12, err_msg=v)
-        else:   # step, dt, n_fluid, n_lost, n_dt_min: exact
-            assert np.array_equal(x, y, equal_nan=True), v
-
-
+        same = np.array_equal(x.view(np.uint64), y.view(np.uint64))
+        assert same, (f"{v}: {np.count_nonzero(x.view(np.uint64) != y.view(np.uint64))} "
+                      f"of {x.size} rows differ, max |d| = {np.nanmax(np.abs(x - y)):g}")

@@ -15,7 +15,7 @@ RUNS = ROOT / "runs"
 
 def test_derived_constants_of_spheric10():
     d = derive(load_case(RUNS / "spheric10.toml"))
-    # schemes.md §1-2 with H_fill = 0.093 m: h = 2 dp, c0 = 20 sqrt(g H), B = c0^2 rho0 / 7
+    # docs/theory.md §1-2 with H_fill = 0.093 m: h = 2 dp, c0 = 20 sqrt(g H), B = c0^2 rho0 / 7
     assert d.h == pytest.approx(0.008, rel=1e-15)
     c0 = 20.0 * math.sqrt(9.81 * 0.093)
     assert d.c0 == pytest.approx(c0, rel=1e-15)

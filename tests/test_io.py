@@ -12,8 +12,8 @@ import xarray as xr
 
 from parsph.analysis import open_fields, open_run
 from parsph.io.fields import write_fields
-from parsph.io.state import (FieldDiff, StateFileError, diff_states, format_diff, read_state,
-                             write_state)
+from parsph.io.state import (FieldDiff, StateFileError, WriteError, diff_states, format_diff,
+                             read_state, write_state)
 from parsph.io.timeseries import TimeseriesWriter, read_timeseries
 
 XI = "{http://www.w3.org/2001/XInclude}include"
@@ -193,11 +193,12 @@ def test_interrupted_atomic_writes_leave_nothing(tmp_path, monkeypatch):
         raise OSError("simulated crash before rename")
 
     monkeypatch.setattr(os, "replace", boom)
-    with pytest.raises(OSError, match="simulated"):
+    # a failed write is a WriteError naming the file and the system's reason
+    with pytest.raises(WriteError, match="final.h5: simulated"):
         write_state(tmp_path / "final.h5", _state(), {})
-    with pytest.raises(OSError, match="simulated"):
+    with pytest.raises(WriteError, match="fields_000000.h5: simulated"):
         write_fields(tmp_path, 0, 0.0, {"pos": np.zeros((3, 2))})
-    with pytest.raises(OSError, match="simulated"):
+    with pytest.raises(WriteError, match="timeseries.h5: simulated"):
         TimeseriesWriter(tmp_path / "timeseries.h5", ["e"], {})
     assert not (tmp_path / "final.h5").exists()
     assert not (tmp_path / "timeseries.h5").exists()
@@ -210,7 +211,7 @@ def test_interrupted_rewrite_keeps_old_file(tmp_path, monkeypatch):
     path = tmp_path / "final.h5"
     write_state(path, _state(seed=1), {"step": 1})
     monkeypatch.setattr(os, "replace", lambda s, d: (_ for _ in ()).throw(OSError("crash")))
-    with pytest.raises(OSError):
+    with pytest.raises(WriteError):
         write_state(path, _state(seed=2), {"step": 2})
     monkeypatch.undo()
     _, attrs = read_state(path)
@@ -297,7 +298,7 @@ def test_timeseries_resume_errors(tmp_path):
         w.append(0.0, {"a": 0.0, "b": 0.0})
     with pytest.raises(StateFileError, match="variable set"):
         TimeseriesWriter(path, ["a", "c"], {}, resume_rows=1)
-    with pytest.raises(StateFileError, match="cannot resume"):
+    with pytest.raises(StateFileError, match="has only 1 complete rows, the checkpoint needs 5"):
         TimeseriesWriter(path, ["a", "b"], {}, resume_rows=5)
     with pytest.raises(StateFileError, match="no such file"):
         TimeseriesWriter(tmp_path / "none.h5", ["a"], {}, resume_rows=0)

@@ -56,7 +56,7 @@ def neighbours_of_origin(pts, h=H, self_included=False):
 # ------------------------------------------------------------------------------------
 
 def test_wendland_lattice_sum_is_one():
-    # schemes.md §1: dp^2 sum_j W_ij (self included) = 1.00113 on the square lattice with
+    # docs/theory.md §1: dp^2 sum_j W_ij (self included) = 1.00113 on the square lattice with
     # h = 2 dp and the rounded constant 0.557/h^2. parsph uses the exact 7/(4 pi h^2),
     # 7/(4 pi) / 0.557 = 1.00007, so the expected sum is 1.00113 * 1.00007 = 1.0012.
     _, r = neighbours_of_origin(square_lattice(5), self_included=True)
@@ -114,7 +114,7 @@ def test_lattice_gradient_sum_zero_and_position_divergence_two():
     #  sum_j V_j grad W_ij = 0 by the lattice symmetry (round-off only). Tolerance 1e-12
     #  relative to sum_j V_j |grad W_ij| (the size of the individual terms).
     #  <div r> = -sum_j V_j r_ij . grad W_ij = 2 in 2-D up to the lattice quadrature error
-    #  (schemes.md §8.2: 1.998 on the Case4 lattice); 1 % is far inside the 0.4 / 1.75
+    #  (docs/theory.md §8.2: 1.998 on the Case4 lattice); 1 % is far inside the 0.4 / 1.75
     #  thresholds of the free-surface detection that rely on it.
     nb, r = neighbours_of_origin(square_lattice(5))
     rij = -nb                                  # r_i - r_j with r_i = 0
@@ -231,7 +231,7 @@ def lattice_block():
 
 def test_correction_matrix_identity_inside(lattice_block):
     # Interior of a uniform lattice with V_j = dp^2: M = -sum V F r (x) r = (posdiv/2) I
-    # = 0.999 I (lattice quadrature, schemes.md §8.2), so L = I to ~1e-3; 1e-2 is the
+    # = 0.999 I (lattice quadrature, docs/theory.md §8.2), so L = I to ~1e-3; 1e-2 is the
     # brief's bound and excludes e.g. a missing volume factor or a sign error (L = -I).
     case, s = lattice_block
     p = s.p

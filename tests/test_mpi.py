@@ -11,6 +11,7 @@ import pytest
 from mpitools import (ALL_ON, MPIEXEC, ROOT, RUNS, assert_identical, assert_timeseries_match,
                       mpi_env, run_parsph)
 
+from parsph.analysis import open_run
 from parsph.io.state import read_state
 
 
@@ -33,20 +34,26 @@ def test_spheric10_all_schemes_bit_identical(spheric_runs, n):
 @pytest.fixture(scope="module")
 def dambreak_runs(tmp_path_factory):
     """A dam break moves the fluid across the slabs: particles migrate, the cuts move, and
-    the right-most slab of 4 holds only wall particles at the start."""
+    the right-most slab of 4 holds only wall particles at the start. VEM+ is the
+    converged one (conjugate gradients: a halo refresh and exact dot products every
+    iteration)."""
     base = tmp_path_factory.mktemp("dambreak")
-    ov = ALL_ON + ["particles.dp=0.04", "time.t_end=0.35", "output.timeseries_every=0.01",
-                   "output.fields_every=0.1"]
-    return {n: run_parsph(n, RUNS / "dambreak.toml", base / f"n{n}", ov) for n in (1, 3, 4)}
+    ov = ALL_ON + ['scheme.vem_plus_solver="cg"', "particles.dp=0.04", "time.t_end=0.35",
+                   "output.timeseries_every=0.01", "output.fields_every=0.1"]
+    return {n: run_parsph(n, RUNS / "dambreak.toml", base / f"n{n}", ov)
+            for n in (1, 2, 3, 4)}
 
 
-@pytest.mark.parametrize("n", [3, 4])
+@pytest.mark.parametrize("n", [2, 3, 4])
 def test_dambreak_migration_and_rebalancing(dambreak_runs, n):
     assert_identical(dambreak_runs[1], dambreak_runs[n])
     assert_timeseries_match(dambreak_runs[1], dambreak_runs[n])
     _, attrs = read_state(dambreak_runs[n] / "final.h5", fields=["gid"])
     assert attrs["n_migrated"] > 0      # particles changed rank
-    assert attrs["n_rebalances"] > 0    # the cuts moved
+    if n > 2:
+        assert attrs["n_rebalances"] > 0    # the cuts moved
+    its = open_run(dambreak_runs[n]).vem_plus_iterations.values
+    assert its.max() > 0                # the solver worked, the same iterations everywhere
 
 
 def test_a_rank_may_own_only_walls(dambreak_runs):

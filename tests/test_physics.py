@@ -388,7 +388,7 @@ def test_isolated_patch_momentum_round_off(extra):
     # round-off: 1e-13 of sum m |u| over 300 steps (measured ~1e-15).
     # The strip is 7 rows thick so that no particle is "inner" (category 3): the
     # tensile-instability control (P* = (p_j - p_i)/2 for inner particles with p <= 0,
-    # schemes.md §4.1) is not antisymmetric and is kept out of this test on purpose.
+    # docs/theory.md §4.1) is not antisymmetric and is kept out of this test on purpose.
     dp = 0.02
     case = load_case(RUNS / "hydrostatic.toml", [f"particles.dp={dp}",
                                                   "physics.gravity=[0.0, 0.0]",

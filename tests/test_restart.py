@@ -85,6 +85,21 @@ def test_exact_restart_two_to_three_ranks(uninterrupted, tmp_path):
     assert_no_duplicate_times(out)
 
 
+def test_exact_restart_of_the_converged_vem_plus(tmp_path):
+    # the warm start of the conjugate gradients (p_VEM-II) and the iteration count are
+    # state: 2 ranks for half the steps, then 3 ranks, equal the run in one go
+    cg = ALL_ON + ['scheme.vem_plus_solver="cg"'] + OUTPUTS
+    ref = run_parsph(1, DEMO, tmp_path / "ref", cg + [f"time.max_steps={N_STEPS}"])
+    out = tmp_path / "out"
+    subprocess.run(parsph_command(2, "run", DEMO, "-o", out, *sets(
+        cg + [f"time.max_steps={N_STEPS // 2}"])), check=True, capture_output=True,
+        timeout=300, env=mpi_env())
+    run_parsph(3, DEMO, out, [f"time.max_steps={N_STEPS}"], command="restart")
+    assert_identical(ref, out)
+    assert_timeseries_match(ref, out)
+    assert open_run(out).vem_plus_iterations_total.values[-1] > N_STEPS
+
+
 def test_collective_checkpoint_on_2_and_4_ranks(uninterrupted, tmp_path):
     assert h5py.get_config().mpi, "h5py is not built against parallel HDF5"
     ref = uninterrupted / "checkpoints" / f"ckpt_{N_STEPS:09d}.h5"
@@ -173,6 +188,9 @@ def test_restart_refuses_physics_changes(three_checkpoints):
     res = parsph("restart", out, "--set", "particles.dp=0.005")
     assert res.returncode == 2 and "particles.dp" in res.stderr
     res = parsph("restart", out / "nothing-here")
+    assert res.returncode == 2 and "nothing-here: no such run directory" in res.stderr
+    (out / "empty").mkdir()
+    res = parsph("restart", out / "empty")
     assert res.returncode == 2 and "no checkpoints" in res.stderr
 
 

@@ -1,4 +1,4 @@
-"""Unit-level checks of the enhanced schemes (VEM, VEM+, HPDC, VCS, OPS; schemes.md §5-§8,
+"""Unit-level checks of the enhanced schemes (VEM, VEM+, HPDC, VCS, OPS; docs/theory.md §5-§8,
 §12) against values computed independently here, in numpy, on hand-made lattices.
 
 Every check builds a `Solver` on a small particle set (the hydrostatic case file with
@@ -68,7 +68,7 @@ def block(nx, nz, dp=DP, x0=0.0, z0=0.0):
 
 
 def W(r, h=H):
-    """Wendland C2 in 2-D, written out here (schemes.md §1): a (1 - q/2)^4 (2q + 1)."""
+    """Wendland C2 in 2-D, written out here (docs/theory.md §1): a (1 - q/2)^4 (2q + 1)."""
     q = np.asarray(r, dtype=np.float64) / h
     return 7.0 / (4.0 * math.pi * h * h) * (1.0 - 0.5 * q) ** 4 * (2.0 * q + 1.0)
 
@@ -134,7 +134,7 @@ def _vcs_shift(s):
     from parsph.kernels.vcs import corrective_terms
     p = s.p
     corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *s.cells(), s.inv_h,
-                     s.f_coef, s.support2, False, p.p_corr, True, p.p_vcs, s.dt,
+                     s.f_coef, s.support2, False, p.p_corr, False, True, p.p_vcs, s.dt,
                      s.shift_cap, p.acc_vem, p.shift)
     return p.shift.copy()
 
@@ -246,7 +246,7 @@ def jittered_solver(extra=()):
 
 def _reference_sweep(s, dt, p_old1, p_old2, source="fluid", wall_vicinity="dirichlet",
                      diagonal="wc"):
-    """schemes.md §5.1, §7.1-7.3, §12 in numpy (option B unless diagonal = "none"; the
+    """docs/theory.md §5.1, §7.1-7.3, §12 in numpy (option B unless diagonal = "none"; the
     VEM+ source from fluid neighbours, or from fluid and walls; category 4 Dirichlet, or
     solved like the inner particles for VEM+)."""
     p, c0, rhoref, rho0 = s.p, s.d.c0, s.rhoref, s.case.physics.rho0
@@ -427,12 +427,12 @@ def test_vem_divergence_and_pressure_of_linear_field(linear_flow):
     assert np.all(p.p_vem[inner] > 0)           # a + b < 0: compression, p_VEM > 0
 
 
-def _vem_acc(s, P):
+def _vem_acc(s, P, corrected=False):
     from parsph.kernels.vcs import corrective_terms
     p = s.p
     p.p_corr[:] = P
     corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *s.cells(), s.inv_h,
-                     s.f_coef, s.support2, True, p.p_corr, False, p.p_vcs, s.dt,
+                     s.f_coef, s.support2, True, p.p_corr, corrected, False, p.p_vcs, s.dt,
                      s.shift_cap, p.acc_vem, p.shift)
     return p.acc_vem.copy()
 
@@ -462,6 +462,32 @@ def test_vem_acceleration_of_uniform_pressure(linear_flow):
     cat3 = (p.kind == FLUID) & (p.cat == 3)
     assert np.all(acc[cat3] == 0.0)
     np.testing.assert_allclose(acc[p.cat == 1], -ref[p.cat == 1], atol=1e-10 * scale)
+
+
+def test_vem_plus_corrected_gradient_is_exact_for_linear_pressure(linear_flow):
+    # scheme.vem_plus_gradient = "corrected": a_i = -(1/rho_i) L_i sum_{j in F} V_j
+    # (P_j - P_i) grad W_ij. With the L matrix of the same neighbours it is exact for a
+    # linear P, on the truncated kernels of the free surface too (where the symmetric VEM
+    # form is not), and exactly zero for a uniform P (a difference form).
+    case, s, a, b = linear_flow
+    p = s.p
+    fluid = p.kind == FLUID
+    assert np.all(_vem_acc(s, 250.0, corrected=True)[fluid] == 0.0)
+    grad = np.array([300.0, -120.0])                              # Pa/m
+    P = 1000.0 + p.pos @ grad
+    acc = _vem_acc(s, P, corrected=True)
+    want = -grad[None, :] / p.rho[:, None]
+    # the L matrix sums fluid and walls; with no wall neighbour (the lattice here has none
+    # near the top and the interior) the corrected gradient is exact to round-off
+    nowall = fluid & (p.wall_dist > 2.0 * H)
+    err = np.abs(acc[nowall] - want[nowall]).max() / np.abs(want).max()
+    surface = nowall & (p.cat == 1)
+    print(f"corrected gradient, linear P: max relative error {err:.2e} over "
+          f"{nowall.sum()} particles ({surface.sum()} on the free surface)")
+    assert surface.sum() > 10 and err < 1e-10
+    # the VEM form on the same field is not: the surface particles see a spurious force
+    sym = _vem_acc(s, P)
+    assert np.abs(sym[surface] - want[surface]).max() > 0.1 * np.abs(want).max()
 
 
 def test_vem_clip_in_corrector_update():

@@ -1,5 +1,5 @@
 """Each enhanced scheme does its job: runs that differ only in the scheme under test
-(schemes.md §5-§8, §12; benchmarks.md §2), plus the all-schemes robustness run.
+(docs/theory.md §5-§8, §12; benchmarks.md §2), plus the all-schemes robustness run.
 
 Cases: the circular tank of benchmarks.md §2 (runs/circular_tank.toml, R = 0.15 m, swayed
 near resonance) at dp = 0.01 m (324 fluid particles, ~12 200 steps for 2 s); a coarse
@@ -118,7 +118,7 @@ def check_sane(ds):
 
 
 # ------------------------------------------------------------------------------------
-# 1. VEM / VEM+ with HPDC lower the velocity divergence (schemes.md §5, §6, §12)
+# 1. VEM / VEM+ with HPDC lower the velocity divergence (docs/theory.md §5, §6, §12)
 # ------------------------------------------------------------------------------------
 # Measured second-half (1-2 s) averages of the diagnostics (circular tank, dp = 0.01 m),
 # and in brackets the same run with time.cfl = 0.2001 instead of 0.2, which shows how
@@ -150,7 +150,7 @@ def test_vem_hpdc_lowers_interior_divergence(circular):
     assert b["divu_rms_inner"] < 0.985 * a["divu_rms_inner"]
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in docs/theory.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
 def test_vem_hpdc_lowers_divu_rms(circular):
     # The paper's claim (benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
     # Required: by more than 3 %. Measured: 1.008 x δR-SPH (1.004 with cfl = 0.2001), the
@@ -167,7 +167,7 @@ def test_vem_hpdc_lowers_divu_rms(circular):
     assert ratio < 0.97, f"VEM-HPDC divu_rms = {ratio:.3f} x δR-SPH: no reduction"
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in schemes.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in docs/theory.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
 def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
     # The paper's claim: VEM+-HPDC lowers divu_rms against δR-SPH, and removes the
     # divergence noise that VEM-HPDC leaves near the free surface and the walls
@@ -232,7 +232,7 @@ def test_vem_hpdc_remove_acoustic_divergence(tmp_path, one_thread):
 
 
 # ------------------------------------------------------------------------------------
-# 2. VCS keeps the kernel-sum density at rhoref (schemes.md §7)
+# 2. VCS keeps the kernel-sum density at rhoref (docs/theory.md §7)
 # ------------------------------------------------------------------------------------
 
 def test_vcs_removes_kernel_density_drift(circular):
@@ -263,7 +263,7 @@ def test_vcs_removes_kernel_density_drift(circular):
 
 
 # ------------------------------------------------------------------------------------
-# 3. OPS alone expands the fluid; with VCS it does not (schemes.md §8.4, benchmarks.md §2)
+# 3. OPS alone expands the fluid; with VCS it does not (docs/theory.md §8.4, benchmarks.md §2)
 # ------------------------------------------------------------------------------------
 
 def test_ops_expands_the_fluid_unless_vcs(circular):
@@ -311,7 +311,7 @@ def test_ops_expands_the_fluid_unless_vcs(circular):
 
 
 # ------------------------------------------------------------------------------------
-# 4. OPS never moves a free-surface particle along its normal (schemes.md §8.4)
+# 4. OPS never moves a free-surface particle along its normal (docs/theory.md §8.4)
 # ------------------------------------------------------------------------------------
 
 def test_ops_free_surface_shift_is_tangential(monkeypatch, one_thread):

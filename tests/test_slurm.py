@@ -13,7 +13,8 @@ spends ~3.5 s (more under load) starting up, so at most ~41 + ~25 s of stepping 
 jobs. The test first measures the step rate of runs/demo.toml on 2 ranks (1500 steps) and
 gives the chain STEPPING_S = 90 s of steps at that rate (time.max_steps), so it needs at
 least 3 jobs on a machine of any speed (more under load). The result must be the
-uninterrupted run, bit for bit. Idle machine: ~3.5 min.
+uninterrupted run, bit for bit. Idle machine: ~3.5 min; the test waits as long as the chain
+advances (NO_PROGRESS_S).
 """
 import hashlib
 import os
@@ -37,9 +38,11 @@ CHAIN_SETS = ["time.t_end=100.0", "checkpoint.every_sim_time=0.1", "output.progr
 STEPPING_S = 90
 TIME_LIMIT_MIN = 1            # --time=1: the smallest Slurm time limit
 WARN_S = 15                   # --signal=USR1@15
-# the whole chain, polled: ~2 min on an idle machine; the chain takes longer when the
-# machine is busy, as the reference does: allow for that, within limits
-CHAIN_DEADLINE_S = (360, 900)
+# the chain, polled: ~2 min on an idle machine, longer on a busy one. It fails only when it
+# stops advancing (no new job, checkpoint or time-series row for NO_PROGRESS_S), or past a
+# cap that only a chain resubmitting itself forever reaches; a slow machine is no failure.
+NO_PROGRESS_S = 300
+CHAIN_CAP_S = 3 * 3600
 
 pytestmark = pytest.mark.skipif(os.environ.get("PARSPH_NO_SLURM") == "1",
                                 reason="PARSPH_NO_SLURM=1: Slurm tests skipped on request")
@@ -134,7 +137,6 @@ def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path
                   MAX_RESUBMITS="30", ENV_SCRIPT=str(ROOT / "scripts" / "env.sh"),
                   SBATCH_TIMELIMIT=str(TIME_LIMIT_MIN), SBATCH_SIGNAL=f"USR1@{WARN_S}",
                   SBATCH_JOB_NAME=name, SBATCH_OUTPUT=str(tmp_path / "slurm-%j.out"))
-    deadline = min(CHAIN_DEADLINE_S[1], max(CHAIN_DEADLINE_S[0], 120 + 2.5 * t_ref))
     t_chain = time.monotonic()
     try:
         res = run(["sbatch", "--parsable", "--ntasks=2", ROOT / "slurm" / "chain.sbatch"], 60,
@@ -143,13 +145,21 @@ def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path
         first = res.stdout.strip().split(";")[0]
         # the chain is over when no job of that name is queued or running: each job
         # submits its successor before it ends
+        last_progress, last_seen = None, time.monotonic()
         while True:
             q = run(["squeue", "-h", "-n", name, "-o", "%i %T"], 30)
             if q.returncode == 0 and not q.stdout.strip():
                 break
-            assert time.monotonic() - t_chain < deadline, (
-                f"chain (first job {first}) not done after {deadline:.0f} s; queue: "
-                f"{q.stdout}{q.stderr}; chain.log:\n{_text(out / 'chain.log')}")
+            now = time.monotonic()
+            progress = chain_progress(out, q.stdout)
+            if progress != last_progress:
+                last_progress, last_seen = progress, now
+            why = (f"queue: {q.stdout}{q.stderr}; chain.log:\n{_text(out / 'chain.log')}")
+            assert now - last_seen < NO_PROGRESS_S, (
+                f"chain (first job {first}) made no progress for {NO_PROGRESS_S} s (jobs, "
+                f"checkpoints, rows: {progress}); {why}")
+            assert now - t_chain < CHAIN_CAP_S, (
+                f"chain (first job {first}) still going after {CHAIN_CAP_S} s; {why}")
             time.sleep(2)
     finally:
         run(["scancel", "-n", name], 30)
@@ -186,6 +196,18 @@ def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path
     secs = re.findall(r"srun exit 0 after (\d+) s", log)
     print(f"{rate:.0f} steps/s; reference {t_ref:.0f} s; chain of {len(lines)} jobs {t_chain:.0f} s; "
           f"jobs ran {secs} s; stopped on SIGUSR1 at t = {stops}")
+
+
+def chain_progress(out, queue):
+    """What advances while a chain works: the jobs in the queue and logged, the newest
+    checkpoint, the rows of the time series."""
+    ckpts = sorted(p.name for p in (out / "checkpoints").glob("ckpt_*.h5"))
+    try:
+        rows = len(read_time(out))
+    except (OSError, KeyError, RuntimeError):    # being appended to right now
+        rows = -1
+    return (queue.split()[:1], len(_text(out / "chain.log").splitlines()),
+            ckpts[-1] if ckpts else None, rows)
 
 
 def source_digest():

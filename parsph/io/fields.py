@@ -37,7 +37,7 @@ from collections.abc import Mapping
 import h5py
 import numpy as np
 
-from .state import StateFileError, _err, atomic_path, write_text_atomic
+from .state import StateFileError, _err, write_error, write_h5_atomic, write_text_atomic
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "INDEX_FORMAT", "write_fields", "read_index",
            "snapshot_name"]
@@ -214,19 +214,23 @@ def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarr
     data, vectors, n = _prepare(fields)
 
     fields_dir = os.path.join(os.fspath(out_dir), FIELDS_DIR)
-    os.makedirs(fields_dir, exist_ok=True)
+    try:
+        os.makedirs(fields_dir, exist_ok=True)
+    except OSError as e:
+        raise write_error(fields_dir, e) from None
     base = snapshot_name(index)
 
-    with atomic_path(os.path.join(fields_dir, base + ".h5")) as tmp:
-        with h5py.File(tmp, "w") as f:
-            for name, arr in data.items():
-                f.create_dataset(name, data=arr)
-            f.attrs["time"] = time
-            f.attrs["index"] = np.int64(index)
-            f.attrs["n_particles"] = np.int64(n)
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-            f.attrs["vector_fields"] = np.array(vectors, dtype=h5py.string_dtype())
+    def build(f):
+        for name, arr in data.items():
+            f.create_dataset(name, data=arr)
+        f.attrs["time"] = time
+        f.attrs["index"] = np.int64(index)
+        f.attrs["n_particles"] = np.int64(n)
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        f.attrs["vector_fields"] = np.array(vectors, dtype=h5py.string_dtype())
+
+    write_h5_atomic(os.path.join(fields_dir, base + ".h5"), build)
     write_text_atomic(os.path.join(fields_dir, base + ".xmf"), _snapshot_xmf(base, time, data, n))
 
     if os.path.exists(os.path.join(fields_dir, INDEX_FILE)):

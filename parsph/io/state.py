@@ -18,8 +18,10 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import json
 import os
+import re
 from collections.abc import Iterable, Iterator, Mapping
 
 import h5py
@@ -29,6 +31,10 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "StateFileError",
+    "WriteError",
+    "describe_write_error",
+    "write_error",
+    "reserve_space",
     "FieldDiff",
     "write_state",
     "read_state",
@@ -36,6 +42,8 @@ __all__ = [
     "format_diff",
     "atomic_path",
     "write_text_atomic",
+    "write_bytes_atomic",
+    "write_h5_atomic",
     "encode_attrs",
     "decode_attrs",
 ]
@@ -51,6 +59,44 @@ JSON_SUFFIX = "_json"
 
 class StateFileError(ValueError):
     """A parsph output file is missing, unreadable, of the wrong format or incomplete."""
+
+
+class WriteError(RuntimeError):
+    """An output file could not be written (disk full, quota, I/O error): the run stops
+    on every rank with this one line (exit code 4); what was written before is intact."""
+
+
+_H5_ERRNO_TEXT = re.compile(r"error message = '([^']*)'")
+
+
+def describe_write_error(exc: BaseException) -> str:
+    """The system's reason for a failed write, e.g. 'No space left on device', from an
+    OSError or from the text of an HDF5 error."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return exc.strerror
+    m = _H5_ERRNO_TEXT.search(str(exc))
+    if m:
+        return m.group(1)
+    first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return first[:200]
+
+
+def write_error(path, exc: BaseException) -> WriteError:
+    return WriteError(f"cannot write {os.fspath(path)}: {describe_write_error(exc)}")
+
+
+def reserve_space(path, nbytes: int) -> None:
+    """Allocate `nbytes` of disk for the file `path` (created if missing), so that
+    writes into that range cannot fail for lack of space: OSError (ENOSPC) now instead of
+    a failure half-way through an HDF5 write, which leaves HDF5 unable to close the file
+    (and ranks of a parallel write waiting for each other). File systems without
+    fallocate get glibc's emulation, which writes a zero byte per block where the file
+    holds zeros (none of its content changes)."""
+    fd = os.open(os.fspath(path), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        os.posix_fallocate(fd, 0, max(int(nbytes), 1))
+    finally:
+        os.close(fd)
 
 
 def _err(path, problem: str) -> StateFileError:
@@ -102,13 +148,32 @@ def atomic_path(path) -> Iterator[str]:
     _fsync_dir(os.path.dirname(path))
 
 
+def write_bytes_atomic(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically; WriteError (naming ``path`` and the reason,
+    e.g. no space left) if it cannot be written, with nothing left behind."""
+    try:
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+    except OSError as e:
+        raise write_error(path, e) from None
+
+
 def write_text_atomic(path, text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+    """Write ``text`` (UTF-8) to ``path`` atomically (WriteError if it cannot be)."""
+    write_bytes_atomic(path, text.encode("utf-8"))
+
+
+def write_h5_atomic(path, build, **file_kw) -> None:
+    """Write the HDF5 file that ``build(f)`` fills in, atomically. The file is made in
+    memory and written out as bytes, so a full disk is an ordinary failed write
+    (WriteError, nothing left behind), never an HDF5 library that cannot close its file."""
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w", **file_kw) as f:
+        build(f)
+    write_bytes_atomic(path, buffer.getbuffer())
 
 
 # --------------------------------------------------------------------------------------
@@ -268,19 +333,20 @@ def write_state(path, fields: Mapping[str, np.ndarray], attrs: Mapping) -> None:
     """
     sorted_fields, n = _sorted_fields(fields)
     file_attrs = encode_attrs(attrs, reserved=RESERVED_ATTRS)
-    with atomic_path(path) as tmp:
-        # track_order: attributes list in creation order, so "complete" is visibly last
-        with h5py.File(tmp, "w", track_order=True) as f:
-            for key, value in file_attrs.items():
-                f.attrs[key] = value
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-            f.attrs["n_particles"] = np.int64(n)
-            grp = f.create_group(PARTICLES_GROUP)
-            for name, arr in sorted_fields.items():
-                grp.create_dataset(name, data=arr)  # contiguous, uncompressed by default
-            f.flush()
-            f.attrs["complete"] = np.int64(1)  # the very last thing before closing
+
+    def build(f):
+        for key, value in file_attrs.items():
+            f.attrs[key] = value
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
+        f.attrs["n_particles"] = np.int64(n)
+        grp = f.create_group(PARTICLES_GROUP)
+        for name, arr in sorted_fields.items():
+            grp.create_dataset(name, data=arr)  # contiguous, uncompressed by default
+        f.attrs["complete"] = np.int64(1)  # the very last attribute
+
+    # track_order: attributes list in creation order, so "complete" is visibly last
+    write_h5_atomic(path, build, track_order=True)
 
 
 def read_state(path, fields: Iterable[str] | None = None) -> tuple[dict[str, np.ndarray], dict]:

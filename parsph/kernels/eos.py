@@ -1,4 +1,4 @@
-"""Tait equation of state and its inverse (schemes.md §2.1).
+"""Tait equation of state and its inverse (docs/theory.md §2.1).
 
     p   = B [ (rho/rho0)^gamma - 1 ]          [Pa],  B = c0^2 rho0 / gamma
     rho = rho0 (p/B + 1)^(1/gamma)            [kg/m^3]

@@ -1,5 +1,5 @@
 """The fluid interaction of one stage: δR-SPH momentum, continuity with density diffusion,
-HPDC, viscosity (schemes.md §3, §4, §6), and the dummy-wall pressure (§9.1).
+HPDC, viscosity (docs/theory.md §3, §4, §6), and the dummy-wall pressure (§9.1).
 
 Units: positions m, velocities m/s, densities kg/m^3, pressures Pa, masses kg/m (2-D).
 Every loop is a gather: particle i writes only its own outputs, so the result does not
@@ -19,7 +19,7 @@ from .wendland import wendland_f, wendland_w
 def dummy_wall_pressure(pos, rho, press, kind, wall_acc, nb_start, nb_index,
                         inv_h, w_a, support2, gx, gz, rho0, B, inv_gamma):
     """Pressure and density of every wall particle b, from its fluid neighbours f
-    (Adami et al. 2012, schemes.md §9.1):
+    (Adami et al. 2012, docs/theory.md §9.1):
 
         p_b   = sum_f [p_f + rho_f (g - a_b).(r_b - r_f)] W_bf / sum_f W_bf   (0 if none)
         rho_b = rho0 (p_b/B + 1)^(1/gamma)
@@ -63,7 +63,7 @@ def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
     """Rates of change of every fluid particle i over its fluid and wall neighbours j.
 
     Momentum, Riemann form with the dissipation limiter (Zhang, Hu & Adams 2017 as coded
-    in DualSPHysics+, schemes.md §4):
+    in DualSPHysics+, docs/theory.md §4):
         a_i = - sum_j 2 m_j P*_ij / (rho_i rho_j) grad_i W_ij
         P*_ij = (p_i + p_j)/2 + phi_ij rho_bar (u_L - u_R)/2,  rho_bar = (rho_i + rho_j)/2
         phi_ij = beta0 (h / r_ij) min(max(u_L - u_R, 0), c0)

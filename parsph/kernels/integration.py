@@ -1,5 +1,5 @@
 """Symplectic position-Verlet predictor-corrector (DualSPHysics StepAlgorithm 2;
-schemes.md §10.2), fluid particles only.
+docs/theory.md §10.2), fluid particles only.
 
     predictor:  rho^{n+1/2} = rho^n + dt/2 drho^n,   psi^{n+1/2} = psi^n + dt/2 dpsi^n
                 u^{n+1/2} = u^n + dt/2 (a^n + g),    x^{n+1/2} = x^n + dt/2 u^n
@@ -42,7 +42,7 @@ def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, 
                      vem_cap, drho, dpsi, shift, gx, gz, dt, rho_min, rho_max, move_limit, lo_x, lo_z, hi_x, hi_z,
                      lost_reason):
     """Full-step update. acc_vem, the VEM/VEM+ acceleration, is added to acc with its
-    magnitude capped at vem_cap * |acc| (schemes.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
+    magnitude capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
     VEM off). shift is added to the position (VCS + OPS). Flags particles that must be removed (kind -> LOST, with the
     reason in lost_reason: density out of [rho_min, rho_max], a displacement component
     above move_limit in one step, outside the domain box, or a non-finite value)."""

@@ -1,5 +1,5 @@
 """The pressures of VEM, VEM+ and VCS, computed together once per step from the state at
-t^n with the dt of the step being taken (schemes.md §5.1, §7.1-7.3, §12).
+t^n with the dt of the step being taken (docs/theory.md §5.1, §7.1-7.3, §12).
 
 VEM (the paper's eq. 3), fluid neighbours only:
     <div u>^F_i = -sum_{j in F} (m_j/rho_j) u_ij . grad_i W_ij,   p_VEM,i = -rho_i c0^2 dt <div u>^F_i
@@ -148,3 +148,58 @@ def ppe_vicinity(pos, kind, cat, nb_start, nb_index, support, p_vcs_new, p_vem2_
             f = (support - math.sqrt(best)) / support
             p_vcs[i] = p_vcs_new[best_j] * f
             p_vem2[i] = p_vem2_new[best_j] * f
+
+
+# ------------------------------------------------------------------------------------------
+# The converged VEM+ solve (scheme.vem_plus_solver = "cg"): the paper's eq. 4,
+#     { div(grad p_II / rho) }_i = <div u>_i / dt,
+# as the symmetric positive definite system  (A + d) p = b  over the unknown particles U
+# (fluid, not Dirichlet), with
+#     (A p)_i = sum_{j in F} a_ij (p_i - p_j),   a_ij = 8 m_j/(rho_i + rho_j)^2 (-F_ij),
+#     b_i = -<div u>_i / dt,                    d = diagonal / (rho0 c0^2 dt^2)  (0: eq. 4)
+# p_j = 0 for the Dirichlet particles (free surface, splash and, by choice, wall vicinity);
+# wall neighbours are left out of the sum, which is the homogeneous Neumann condition
+# p_w = p_i pair by pair (no flux through the wall). a_ij = a_ji exactly (equal fluid
+# masses), so A is symmetric; with a Dirichlet particle in reach of every connected set of
+# unknowns it is positive definite. Units: a_ij, A in m/kg (2-D, per metre of span), p in
+# Pa, b in 1/s^2.
+# ------------------------------------------------------------------------------------------
+
+@numba.njit(parallel=True, cache=True)
+def ppe_coefficients(pos, rho, mass, kind, nb_start, nb_index, inv_h, f_coef, support2,
+                     coef, diag):
+    """coef[k] = a_ij of the neighbour-list entry k (i's row, j = nb_index[k]) for a fluid
+    pair within 2h, 0 otherwise; diag[i] = sum_k coef[k] (0 for walls)."""
+    for i in prange(pos.shape[0]):
+        s = 0.0
+        fluid_i = kind[i] == FLUID
+        for k in range(nb_start[i], nb_start[i + 1]):
+            coef[k] = 0.0
+            j = nb_index[k]
+            if not fluid_i or kind[j] != FLUID:
+                continue
+            dx = pos[i, 0] - pos[j, 0]
+            dz = pos[i, 1] - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
+            rs = rho[i] + rho[j]
+            a = 8.0 * mass[j] / (rs * rs) * (-fr)
+            coef[k] = a
+            s += a
+        diag[i] = s
+
+
+@numba.njit(parallel=True, cache=True)
+def ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, p, out):
+    """out_i = (diag_i + d) p_i - sum_k coef[k] p_j for unknown i, 0 elsewhere (p holds 0
+    on every particle that is not unknown, halo rows up to date)."""
+    for i in prange(p.shape[0]):
+        if not unknown[i]:
+            out[i] = 0.0
+            continue
+        s = (diag[i] + d) * p[i]
+        for k in range(nb_start[i], nb_start[i + 1]):
+            s -= coef[k] * p[nb_index[k]]
+        out[i] = s

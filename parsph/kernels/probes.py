@@ -1,4 +1,4 @@
-"""Kernel interpolation at arbitrary points (probes, gauges; schemes.md §11).
+"""Kernel interpolation at arbitrary points (probes, gauges; docs/theory.md §11).
 
     S(x) = sum_j V_j W(x - x_j),    f(x) = sum_j f_j V_j W(x - x_j) / S(x)   (Shepard)
 

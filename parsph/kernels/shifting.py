@@ -1,5 +1,5 @@
 """Optimized particle shifting, OPS (Khayyer et al. 2017 as coded in DualSPHysics+;
-schemes.md §8.4), evaluated in the corrector on the predicted state with the categories
+docs/theory.md §8.4), evaluated in the corrector on the predicted state with the categories
 and normals of the step's start:
 
     w_ij = 0.2 (W_ij / W(dp))^4                                   (anti-clumping weight)

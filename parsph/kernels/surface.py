@@ -1,4 +1,4 @@
-"""Correction matrix, kernel sums, fluid normals and free-surface categories (schemes.md
+"""Correction matrix, kernel sums, fluid normals and free-surface categories (docs/theory.md
 §8.1–8.3, §11), computed at the start of every step from the state at t^n.
 
 Categories: 0 splash, 1 free surface, 2 free-surface vicinity, 3 inner, 4 wall vicinity;

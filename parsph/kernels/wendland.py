@@ -1,4 +1,4 @@
-"""Wendland C2 kernel in 2-D (Wendland 1995; schemes.md §1).
+"""Wendland C2 kernel in 2-D (Wendland 1995; docs/theory.md §1).
 
     W(r)  = a_D (1 - q/2)^4 (2q + 1),      q = r/h in [0, 2],  a_D = 7 / (4 pi h^2)  [1/m^2]
     F(r)  = (1/r) dW/dr = -(5 a_D / h^2) (1 - q/2)^3                                   [1/m^4]

@@ -17,6 +17,7 @@ import h5py
 import numpy as np
 from mpi4py import MPI
 
+from .. import exactsum
 from ..kernels import FLUID, LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 
@@ -106,12 +107,41 @@ class MPIDomain:
     def allgather(self, value):
         return self.comm.allgather(value)
 
+    def exact_sums(self, arrays):
+        """The correctly rounded exact sum over all ranks of each array's owned values
+        (the caller passes owned rows only): the same bits on any rank count. One
+        reduction of Python integers (parsph.exactsum)."""
+        partials = self.comm.allreduce(exactsum.partial_sums(arrays), op=MPI.SUM)
+        return exactsum.rounded_all(partials)
+
+    def points_owned(self, points):
+        """Mask of the points (world frame) whose kernel sums this rank computes: those in
+        its own cell columns. Its halo holds every particle of the adjacent columns, so a
+        sum over the 3x3 cells around a point meets the same particles in the same (cell,
+        gid) order as on one rank."""
+        cx = self.grid.cell_coords(np.asarray(points).reshape(-1, 2))[0]
+        return self._rank_of_columns(cx) == self.rank
+
+    def from_owners(self, values, mine):
+        """Every rank gets the values that the owner of each entry computed (`mine`
+        marks this rank's entries): the others contribute +0.0, so the sum is exact
+        (x + 0.0 turns a -0.0 into +0.0 here and on one rank alike)."""
+        local = np.where(mine, values + 0.0, 0.0)
+        out = np.empty_like(local)
+        self.comm.Allreduce(local, out, op=MPI.SUM)
+        return out
+
     def bcast(self, value):
         """Rank 0's `value` on every rank."""
         return self.comm.bcast(value, root=0)
 
     def barrier(self):
         self.comm.Barrier()
+
+    def first_error(self, message):
+        """The first of the ranks' error messages, in rank order (None: no rank failed);
+        every rank gets the same answer, so all stop together."""
+        return next((m for m in self.comm.allgather(message) if m is not None), None)
 
     def row_offset(self, n):
         """Sum of `n` over the lower ranks: this rank's first row in a shared file."""
@@ -256,8 +286,12 @@ class MPIDomain:
 
     def refresh(self, particles, *names):
         """Overwrite the halo copies of `names` with their owners' current values."""
-        for name in names:
-            a = particles.arrays[name]
+        self.refresh_arrays(*(particles.arrays[name] for name in names))
+
+    def refresh_arrays(self, *arrays):
+        """Overwrite the halo rows of arrays laid out like the particles (owned + halo)
+        with their owners' values."""
+        for a in arrays:
             reqs = []
             bufs = {}
             for r, idx in self._recv.items():

@@ -4,6 +4,7 @@ from __future__ import annotations
 import h5py
 import numpy as np
 
+from .. import exactsum
 from ..kernels import LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 
@@ -39,6 +40,23 @@ class SerialDomain:
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
 
+    def refresh_arrays(self, *arrays):
+        """Bring the halo rows of arrays laid out like the particles up to date."""
+
+    def exact_sums(self, arrays):
+        """The correctly rounded exact sum of each array's owned values (parsph.exactsum):
+        the same bits on any rank count."""
+        return exactsum.rounded_all(exactsum.partial_sums(arrays))
+
+    def points_owned(self, points):
+        """Mask of the points (world frame) whose kernel sums this rank computes."""
+        return np.ones(len(points), dtype=bool)
+
+    def from_owners(self, values, mine):
+        """Every rank gets the values that the owner of each entry computed (`mine`
+        marks this rank's entries)."""
+        return np.where(mine, values + 0.0, 0.0)
+
     def allmax(self, value):
         return value
 
@@ -56,6 +74,11 @@ class SerialDomain:
 
     def bcast(self, value):
         return value
+
+    def first_error(self, message):
+        """The first of the ranks' error messages (None: no rank failed); every rank
+        gets the same answer, so all stop together."""
+        return message
 
     def barrier(self):
         pass

@@ -1,0 +1,462 @@
+"""What a careless or unlucky user does to a run, each fault injected for real and the
+outcome asserted (issue 12): a disk that fills during a checkpoint, time-series or field
+write, a reused or live output directory, a physics blow-up, a damaged time series or
+checkpoint, signals, bad probes and motion files, an unwritable output directory.
+
+Case: runs/demo.toml (SPHERIC Test 10 at dp = 7.5 mm, 1440 fluid + 1568 wall particles).
+The processes are waited on for as long as they make progress (tests/faults.py), never
+against a wall-clock deadline.
+"""
+import os
+import re
+import signal
+import socket
+
+import h5py
+import numpy as np
+import pytest
+from faults import (Launched, fill, mount_tmpfs, serial_command, serial_env, umount)
+from mpitools import RUNS, assert_identical, assert_timeseries_match, mpi_env, parsph_command
+
+from parsph.analysis import open_run
+from parsph.config import load_case
+from parsph.diagnostics import timeseries_variables
+from parsph.io.checkpoint import checkpoint_header, list_checkpoints, read_checkpoint
+from parsph.io.fields import read_index
+from parsph.io.timeseries import room_for_a_row
+from parsph.parallel import SerialDomain
+
+DEMO = RUNS / "demo.toml"
+QUIET = ["output.progress_every=1e9"]
+FULL_DISK = ["checkpoint.every_sim_time=0.02", "checkpoint.keep=50",
+             "output.fields_every=0.0"]
+
+
+def command(n, *args):
+    """`parsph args` on one process (no MPI at all) or under mpiexec on n ranks."""
+    return serial_command(*args) if n == 1 else parsph_command(n, *args)
+
+
+def env_for(n):
+    return serial_env() if n == 1 else mpi_env()
+
+
+def sets(overrides):
+    return [x for o in overrides for x in ("--set", o)]
+
+
+def launch(n, work, out, *args):
+    return Launched(command(n, *args), work, log=out / "log.txt", env=env_for(n))
+
+
+def run_to_end(n, work, out, *args):
+    job = launch(n, work, out, *args)
+    return job.wait(), job
+
+
+def one_error_line(job, *needles):
+    lines = job.parsph_lines()
+    assert len(lines) == 1, job.stderr()
+    assert "Traceback" not in job.stderr(), job.stderr()
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    return lines[0]
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    disk = mount_tmpfs(tmp_path / "disk", "16m")
+    yield disk
+    umount(disk)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """runs/demo.toml to t = 0.1 s in one go on one rank, with the full-disk tests'
+    checkpoint schedule: what every interrupted and continued run below must equal."""
+    base = tmp_path_factory.mktemp("reference")
+    out = base / "out"
+    code, job = run_to_end(1, base, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+                           *sets(QUIET + FULL_DISK))
+    assert code == 0, job.stderr()
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# 1. a full disk: every rank stops within a step, one line, the newest checkpoint intact
+# ------------------------------------------------------------------------------------------
+
+# the room the time-series writer asks for before a row, and what a checkpoint takes (the
+# size of the first one: a checkpoint file is as large as the space reserved for it)
+ROW_ROOM = room_for_a_row(len(timeseries_variables(load_case(DEMO))))
+FULL_DISK_CASES = {
+    # what fills the disk: (overrides, bytes left free once the first checkpoint is written,
+    # given that checkpoint's size; the file that cannot be written)
+    "checkpoint": ([], lambda ckpt: (ckpt + ROW_ROOM) // 2, r"checkpoints/ckpt_\d{9}\.h5"),
+    "timeseries": ([], lambda ckpt: ROW_ROOM // 2, r"timeseries\.h5"),
+    "fields": (["output.timeseries_every=1.0", "output.fields_every=0.005"],
+               lambda ckpt: 100_000, r"fields/fields_\d{6}\.h5"),
+}
+
+
+@pytest.mark.parametrize("what, n", [("checkpoint", 1), ("checkpoint", 2),
+                                     ("timeseries", 1), ("timeseries", 2), ("fields", 2)])
+def test_a_full_disk_stops_every_rank_cleanly(what, n, small_disk, tmp_path, reference):
+    extra, leave, victim = FULL_DISK_CASES[what]
+    out = small_disk / "out"
+    job = launch(n, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+                 *sets(QUIET + FULL_DISK + extra))
+    try:
+        job.wait_for_log("checkpoint ")       # the first checkpoint is in place
+        job.pause()
+        (_, first), = list_checkpoints(out)
+        left = leave(os.path.getsize(first))
+        if what == "checkpoint":    # room for rows, not for the next checkpoint
+            assert ROW_ROOM < left < os.path.getsize(first)
+        filler = fill(small_disk, left)
+        job.resume()
+        code = job.wait()
+    finally:
+        job.kill()
+    assert code == 4, job.stderr()
+    line = one_error_line(job, "No space left on device")
+    assert re.search(f"parsph: run stopped: cannot write {out}/{victim}: ", line), line
+    assert "STOPPED: cannot write" in (out / "log.txt").read_text()
+    # the checkpoint written before is intact, nothing half-written is left
+    assert [p for _, p in list_checkpoints(out)] == [first]
+    read_checkpoint(first, SerialDomain(None))
+    leftovers = [p.name for p in out.rglob("*") if ".tmp" in p.name or "reserve" in p.name]
+    assert leftovers == []
+    # with room again, the run continues from it to the uninterrupted run, bit for bit
+    filler.unlink()
+    code, job = run_to_end(n, tmp_path, out, "restart", out)
+    assert code == 0, job.stderr()
+    assert_identical(reference, out)
+    if what != "fields":
+        assert_timeseries_match(reference, out)
+
+
+# ------------------------------------------------------------------------------------------
+# 2. output directories: a run is never overwritten by accident, a live run is locked
+# ------------------------------------------------------------------------------------------
+
+def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(tmp_path):
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=40"]))
+    assert code == 0, job.stderr()
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=20"]))
+    assert code == 2
+    one_error_line(job, "holds a run already", "--overwrite", "parsph restart")
+    after = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before                   # not one byte of the old run changed
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--overwrite",
+                           *sets(QUIET + ["time.max_steps=20"]))
+    assert code == 0, job.stderr()
+    assert [s for s, _ in list_checkpoints(out)] == [20]     # the old ones are gone
+    assert (out / "log.txt").read_text().count("start:") == 1
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 0 and "step 20," in status.stdout()
+
+
+def test_a_live_run_locks_its_directory(tmp_path):
+    out = tmp_path / "out"
+    live = launch(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "100",
+                  *sets(["output.progress_every=0.5"]))
+    try:
+        live.wait_for_log("ETA")             # stepping
+        for args in (["run", DEMO, "-o", out], ["run", DEMO, "-o", out, "--overwrite"],
+                     ["restart", out]):
+            code, job = run_to_end(1, tmp_path, out, *args)
+            assert code == 2
+            one_error_line(job, "in use by a running parsph",
+                           f"pid {live.proc.pid} on host {socket.gethostname()}")
+        live.proc.send_signal(signal.SIGTERM)
+        assert live.wait() == 0, live.stderr()
+    finally:
+        live.kill()
+    (step, _), = list_checkpoints(out)
+    code, job = run_to_end(1, tmp_path, out, "restart", out,
+                           *sets([f"time.max_steps={step + 10}"]))   # unlocked again
+    assert code == 0, job.stderr()
+
+
+def test_two_runs_started_together_into_one_directory(tmp_path):
+    out = tmp_path / "out"
+    jobs = [launch(1, tmp_path, out, "run", DEMO, "-o", out,
+                   *sets(QUIET + ["time.max_steps=30"])) for _ in range(2)]
+    try:
+        codes = sorted(j.wait() for j in jobs)
+    finally:
+        for j in jobs:
+            j.kill()
+    assert codes == [0, 2], [j.stderr() for j in jobs]
+    loser = next(j for j in jobs if j.proc.returncode == 2)
+    assert re.search("in use by a running parsph|holds a run already",
+                     loser.parsph_lines()[0])
+    assert (out / "log.txt").read_text().count("start:") == 1
+
+
+# ------------------------------------------------------------------------------------------
+# 3. + 5. a physics stop: the same step on any rank count, a failed state to look at
+# ------------------------------------------------------------------------------------------
+
+BLOW_UP = ["limits.max_lost_fraction=0.0135", "time.cfl=2"]
+
+
+@pytest.fixture(scope="module")
+def blow_ups(tmp_path_factory):
+    base = tmp_path_factory.mktemp("blowup")
+    runs = {}
+    for n in (1, 2):
+        out = base / f"n{n}"
+        code, job = run_to_end(n, base, out, "run", DEMO, "-o", out, *sets(QUIET + BLOW_UP))
+        runs[n] = (code, job, out)
+    return runs
+
+
+@pytest.mark.parametrize("n", [1, 2])
+def test_lost_particle_limit_is_the_same_on_any_rank_count(blow_ups, n):
+    code, job, out = blow_ups[n]
+    assert code == 3, job.stderr()
+    # halo copies are not counted: 1440 fluid particles on every rank count
+    one_error_line(job, "run stopped: 20 of 1440 fluid particles lost (1.39 %)",
+                   "limits.max_lost_fraction = 0.0135")
+    assert "FAILED at t = 0.021678 s, step 16:" in (out / "log.txt").read_text()
+
+
+def test_a_physics_stop_leaves_a_failed_state_and_status_says_so(blow_ups, tmp_path):
+    states = {}
+    for n, (_, _, out) in blow_ups.items():
+        path = out / "failed_000000016.h5"
+        a = checkpoint_header(path)
+        assert a["restartable"] == 0 and a["step"] == 16
+        assert a["failure"].startswith("20 of 1440 fluid particles lost")
+        rows, _ = read_checkpoint(path, SerialDomain(None))    # the checkpoint format
+        order = np.argsort(rows["gid"])
+        states[n] = {k: v[order] for k, v in rows.items()}
+        assert int((rows["kind"] == 2).sum()) == 20           # the removed particles
+        assert read_index(out)[-1]["time"] == a["time"]        # a field snapshot of it
+        assert list_checkpoints(out) == []                     # restart cannot pick it
+        status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+        assert status.wait() == 3
+        assert status.stdout().startswith("failed at t = 0.021678 s, step 16: 20 of 1440")
+    for name in states[1]:
+        assert np.array_equal(states[1][name], states[2][name]), name
+
+
+def test_a_collapsed_time_step_is_a_physics_stop(tmp_path):
+    out = tmp_path / "out"
+    # dt_min above the CFL step: every step is taken at dt_min, counted as a collapse
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.dt_min_coef=0.5", "limits.max_dt_min_steps=5",
+                                          "time.cfl=0.1"]))
+    assert code == 3, job.stderr()
+    one_error_line(job, "the time step collapsed", "limits.max_dt_min_steps = 5")
+    (path,) = out.glob("failed_*.h5")
+    # raised once at set-up and twice a step (predictor, corrector): the 6th time stops
+    assert checkpoint_header(path)["n_dt_min"] == 6 and path.name == "failed_000000002.h5"
+
+
+# ------------------------------------------------------------------------------------------
+# 6. a damaged time series, 7. status checks what restart checks
+# ------------------------------------------------------------------------------------------
+
+@pytest.fixture
+def stopped_run(tmp_path):
+    """The reference case stopped at step 250 (checkpoints at steps 128 and 250)."""
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+                           *sets(QUIET + FULL_DISK + ["time.max_steps=250"]))
+    assert code == 0, job.stderr()
+    return out
+
+
+def restart(tmp_path, out, *args):
+    """`parsph restart out`, lifting the stopped run's step limit (args may set another)."""
+    return run_to_end(1, tmp_path, out, "restart", out, *sets(["time.max_steps=0"]), *args)
+
+
+@pytest.mark.parametrize("damage", ["no variables attribute", "no format attribute"])
+def test_a_damaged_timeseries_is_rebuilt_from_its_rows(damage, stopped_run, tmp_path,
+                                                       reference):
+    out = stopped_run
+    with h5py.File(out / "timeseries.h5", "r+") as f:
+        del f.attrs["variables" if "variables" in damage else "format"]
+    code, job = restart(tmp_path, out)
+    assert code == 0, job.stderr()
+    assert_identical(reference, out)
+    assert_timeseries_match(reference, out)
+
+
+@pytest.mark.parametrize("damage", ["missing", "unreadable", "too short"])
+def test_a_lost_timeseries_says_how_to_continue(damage, stopped_run, tmp_path, reference):
+    out = stopped_run
+    ts = out / "timeseries.h5"
+    if damage == "missing":
+        ts.unlink()
+    elif damage == "unreadable":
+        data = bytearray(ts.read_bytes())
+        data[:8] = b"NOT HDF5"              # the superblock signature
+        ts.write_bytes(bytes(data))
+    else:
+        with h5py.File(ts, "r+") as f:
+            for name in f:
+                f[name].resize((3,))
+    code, job = restart(tmp_path, out)
+    assert code == 2
+    one_error_line(job, "timeseries.h5", f"parsph restart {out} --new-timeseries")
+    code, job = restart(tmp_path, out, "--new-timeseries")
+    assert code == 0, job.stderr()
+    assert_identical(reference, out)
+    kept = list(out.glob("timeseries.h5.before-step-250"))
+    assert len(kept) == (0 if damage == "missing" else 1)
+    ref, new = open_run(reference), open_run(out)
+    t_ckpt = checkpoint_header(out / "checkpoints" / "ckpt_000000250.h5")["time"]
+    later = ref.time.values > t_ckpt
+    assert np.array_equal(new.time.values, ref.time.values[later])
+    for v in ref.data_vars:
+        assert np.array_equal(new[v].values, ref[v].values[later]), v
+
+
+def flip_a_bit(path):
+    with h5py.File(path) as f:
+        offset = f["particles/vel"].id.get_offset()
+    with open(path, "r+b") as f:
+        f.seek(offset + 800)
+        byte = f.read(1)
+        f.seek(offset + 800)
+        f.write(bytes([byte[0] ^ 0x10]))
+
+
+def test_status_verifies_checksums(stopped_run, tmp_path):
+    out = stopped_run
+    newest, older = [p for _, p in list_checkpoints(out)]
+    flip_a_bit(newest)
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 1
+    assert f"newest checkpoint {older}" in status.stdout()
+    flip_a_bit(older)
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 2
+    assert "no intact checkpoint" in status.stderr()
+
+
+# ------------------------------------------------------------------------------------------
+# 8. the smaller ones
+# ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP])
+def test_sigint_and_sighup_stop_like_sigterm(sig, tmp_path):
+    out = tmp_path / "out"
+    job = launch(1, tmp_path, out, "run", DEMO, "-o", out,
+                 *sets(["output.progress_every=0.5"]))
+    try:
+        job.wait_for_log("ETA")
+        job.proc.send_signal(sig)
+        code = job.wait()
+    finally:
+        job.kill()
+    assert code == 0, job.stderr()
+    assert f"stopped on {sig.name}" in (out / "log.txt").read_text()
+    (_, path), = list_checkpoints(out)
+    read_checkpoint(path, SerialDomain(None))
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 1
+
+
+def write_case(tmp_path, text):
+    path = tmp_path / "case.toml"
+    path.write_text(DEMO.read_text().replace('file = "data/', f'file = "{DEMO.parent}/data/')
+                    + text)
+    return path
+
+
+@pytest.mark.parametrize("where, text, needle", [
+    ("probe", '[[probes]]\nname = "outside"\nx = 0.5\nz = 0.1\n',
+     "probes[1] (outside): (0.5, 0.1) m is outside the tank"),
+    ("gauge", '[[gauges]]\nname = "beyond"\nx = -0.46\n',
+     "gauges[1] (beyond): x = -0.46 m is outside the tank"),
+])
+def test_a_probe_or_gauge_outside_the_tank_is_refused(where, text, needle, tmp_path):
+    case = write_case(tmp_path, text)
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", case, "-o", out)
+    assert code == 2
+    one_error_line(job, needle)
+    assert not out.exists()
+
+
+def test_a_bad_motion_file_creates_nothing(tmp_path):
+    table = tmp_path / "motion.dat"
+    table.write_text("0.0 0.0\n0.1 nonsense\n")
+    case = write_case(tmp_path, "")
+    case.write_text(case.read_text().replace(f'{DEMO.parent}/data/SPHERIC10_roll_motion.dat',
+                                             str(table)))
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", case, "-o", out)
+    assert code == 2
+    one_error_line(job, "motion.roll_table.file")
+    assert not out.exists()
+
+
+def test_an_unwritable_output_directory_is_one_line(tmp_path):
+    ro = mount_tmpfs(tmp_path / "ro", "1m", readonly=True)
+    try:
+        for out, needle in ((ro / "out", "cannot create the output directory"),
+                            (ro, "cannot write there")):
+            code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out)
+            assert code == 2
+            one_error_line(job, f"-o {out}: {needle}", "Read-only file system")
+    finally:
+        umount(ro)
+
+
+def test_a_bare_word_is_a_string_only_for_string_keys(tmp_path):
+    info = Launched(serial_command("info", DEMO, "--set", "scheme.divergence=vem"), tmp_path,
+                    env=serial_env())
+    assert info.wait() == 0 and 'divergence = "vem"' in info.stdout()
+    for override in ("time.cfl=fast", "scheme.hpdc=yes", "physics.gravity=0,-9.81"):
+        job = Launched(serial_command("info", DEMO, "--set", override), tmp_path,
+                       env=serial_env())
+        assert job.wait() == 2
+        one_error_line(job, override.split("=")[0], "is not a valid value")
+
+
+def test_max_steps_is_not_called_finished_and_a_past_t_end_is_refused(tmp_path):
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=30"]))
+    assert code == 0, job.stderr()
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 0
+    assert status.stdout().startswith("stopped at time.max_steps = 30 before t_end")
+    assert f"parsph restart {out} --set time.max_steps=0" in status.stdout()
+    for args, key in ((["--t-end", "0.001"], "time.t_end"),
+                      (["--set", "time.max_steps=30"], "time.max_steps")):
+        code, job = run_to_end(1, tmp_path, out, "restart", out, *args)
+        assert code == 2
+        one_error_line(job, key, "already")
+
+
+def test_a_restart_writes_the_checkpoints_of_the_uninterrupted_run(stopped_run, tmp_path):
+    out = stopped_run
+    (out / "checkpoints" / "ckpt_000000250.h5").unlink()   # continue from a scheduled one
+    code, job = restart(tmp_path, out, "--set", "time.max_steps=400")
+    assert code == 0, job.stderr()
+    steps = sorted(s for s, _ in list_checkpoints(out))
+    assert steps == [128, 255, 383, 400]     # every 0.02 s, then at the end; none extra
+
+
+def test_the_final_snapshot_is_written_once(tmp_path):
+    out = tmp_path / "out"
+    # the last step reaches t_end = 0.01 s, where a snapshot is due anyway
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "0.01",
+                           *sets(QUIET + ["output.fields_every=0.005"]))
+    assert code == 0, job.stderr()
+    times = [e["time"] for e in read_index(out)]
+    assert len(times) == 3 and np.all(np.diff(times) > 0), times
+    xmf = (out / "fields" / "fields.xmf").read_text()
+    assert xmf.count("xi:include") == 3
