@@ -50,6 +50,7 @@ CASES = {"circular": (ROOT / "runs" / "circular_tank.toml", 0.01, 2.0),
 HPDC = ["scheme.hpdc=true"]
 VEMP = ['scheme.divergence="vem+"', *HPDC]
 CG = ['scheme.vem_plus_solver="cg"']
+NESTED = [*CG, 'scheme.vem_plus_laplacian="nested"']
 VARIANTS = {
     "δR-SPH": [],
     "HPDC": HPDC,
@@ -84,6 +85,17 @@ VARIANTS = {
     "VEM+ cg corrected F+B cat4-solved": [*VEMP, *CG, 'scheme.vem_plus_gradient="corrected"',
                                           'scheme.vem_plus_source="all"',
                                           'scheme.vem_plus_wall_vicinity="solve"'],
+    # eq. 4 with parsph's own divergence of its gradient (vem_plus_laplacian = "nested"):
+    # a converged, uncapped solve removes the fluid-and-wall divergence of the unknowns
+    "VEM+ nested": [*VEMP, *NESTED],
+    "VEM+ nested no-cap": [*VEMP, *NESTED, "scheme.vem_threshold=0"],
+    "VEM+ nested secondary": [*VEMP, *NESTED, 'scheme.vem_plus_pressure="secondary"'],
+    "VEM+ nested secondary no-cap": [*VEMP, *NESTED, 'scheme.vem_plus_pressure="secondary"',
+                                     "scheme.vem_threshold=0"],
+    "VEM+ nested secondary no-cap cat4-solved": [*VEMP, *NESTED,
+                                                 'scheme.vem_plus_pressure="secondary"',
+                                                 "scheme.vem_threshold=0",
+                                                 'scheme.vem_plus_wall_vicinity="solve"'],
 }
 
 

@@ -141,7 +141,7 @@ def open_checkpoints(out_dir) -> xr.Dataset:
 # ---- quantities the paper's figures compare -------------------------------------------
 
 #: SPHERIC Test 10, Sensor 1: impact times [s] and peak pressures [Pa] of the
-#: representative experimental run (benchmarks.md §1).
+#: representative experimental run (docs/benchmarks.md §1).
 SPHERIC10_IMPACTS = ((2.375, 3680.0), (4.067, 3890.0), (5.672, 2660.0), (7.303, 7150.0))
 
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from . import geometry
 from .config import Case, CaseError, Derived, resolve_path
+from .config import derive as case_derive
 from .kernels import FLUID, WALL
 from .motion import Harmonic, RollTable, TankMotion
 from .neighbors import CellGrid
@@ -60,11 +61,17 @@ def tank_geometry(case: Case):
     return walls, normals, fluid
 
 
-def check_case_inputs(case: Case) -> None:
+def check_case_inputs(case: Case, ranks: int = 1) -> None:
     """Everything about a case that can be wrong beyond its keys (the motion table, the
-    fill), checked before a run creates any file: CaseError naming the key."""
-    build_motion(case)
-    tank_geometry(case)
+    fill, more MPI ranks than slabs), checked before a run creates any file: CaseError
+    naming the key or quantity."""
+    motion = build_motion(case)
+    walls, _, fluid = tank_geometry(case)
+    grid = build_grid(case, case_derive(case), np.concatenate([fluid, walls]), motion)
+    if grid.ncx < ranks:
+        raise CaseError(f"{ranks} MPI ranks but the case has only {grid.ncx} cell columns "
+                        f"(one slab each at least): use at most {grid.ncx} ranks, or a "
+                        f"smaller particles.dp")
 
 
 def tank_bottom(case: Case) -> float:

@@ -112,10 +112,17 @@ class SchemeSection:
     vem_plus_pressure: str = _key("sum", "-", "VEM+: 'sum' accelerates with p_VEM + p_VEM-II "
                                   "(the paper's eq. 2-4), 'secondary' with p_VEM-II alone.",
                                   choices=("sum", "secondary"))
-    vem_plus_source: str = _key("fluid", "-", "VEM+: divergence in the PPE source, 'fluid' = "
-                                "VEM's fluid-neighbour divergence (docs/theory.md §5.1), 'all' = fluid "
-                                "and wall neighbours with the wall velocity (the divu diagnostic).",
-                                choices=("fluid", "all"))
+    vem_plus_source: str = _key("auto", "-", "VEM+: divergence in the PPE source, 'fluid' = "
+                                "VEM's fluid-neighbour divergence (docs/theory.md §5.1), 'all' = "
+                                "fluid and wall neighbours with the wall velocity (the divu "
+                                "diagnostic); 'auto' = 'all' for the nested operator, 'fluid' "
+                                "otherwise.", choices=("auto", "fluid", "all"))
+    vem_plus_laplacian: str = _key("morris", "-", "VEM+: the discrete div(grad p / rho) of eq. 4, "
+                                   "'morris' = the Morris/Cummins Laplacian of VCS (docs/theory.md "
+                                   "§7.1); 'nested' = parsph's SPH divergence of its SPH gradient "
+                                   "(§12.6), so that a converged solve removes the fluid-and-wall "
+                                   "divergence; needs vem_plus_solver = 'cg'.",
+                                   choices=("morris", "nested"))
     vem_plus_wall_vicinity: str = _key("dirichlet", "-", "VEM+: 'dirichlet' = p_VEM-II = 0 on "
                                        "wall-vicinity particles (category 4, as VCS §7.3); "
                                        "'solve' = they take the Jacobi step like inner "
@@ -179,7 +186,7 @@ class FluidSection:
     column_width: float = _key(1.0, "m", "fill = 'column': width of the water column.",
                                positive=True)
     initial_velocity: str = _key("rest", "-", "'rest', or 'standing_wave': the linear first "
-                                 "mode of benchmarks.md §4 (rectangular tank).",
+                                 "mode of docs/benchmarks.md §4 (rectangular tank).",
                                  choices=("rest", "standing_wave"))
     wave_epsilon: float = _key(0.1, "-", "initial_velocity = 'standing_wave': steepness "
                                "epsilon of the wave.", minimum=0.0)
@@ -544,6 +551,15 @@ def derive(case: Case) -> Derived:
     lim = case.limits
     if not lim.rho_min_ratio < 1.0 < lim.rho_max_ratio:
         raise CaseError("limits.rho_min_ratio < 1 < limits.rho_max_ratio is required")
+    sc = case.scheme
+    if sc.divergence == "vem+" and sc.vem_plus_laplacian == "nested":
+        if sc.vem_plus_solver != "cg":
+            raise CaseError("scheme.vem_plus_laplacian = 'nested' needs scheme.vem_plus_solver "
+                            "= 'cg' (the nested operator has no one-sweep form)")
+        if sc.vem_plus_source == "fluid":
+            raise CaseError("scheme.vem_plus_source = 'fluid' does not go with "
+                            "vem_plus_laplacian = 'nested', whose divergence is the "
+                            "fluid-and-wall one ('all')")
     moving = motion_is_moving(case)
     wa = case.scheme.wall_acceleration
     return Derived(

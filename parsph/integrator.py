@@ -28,7 +28,8 @@ from .kernels.shifting import ops_shift
 from .kernels.vcs import corrective_terms
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
-from .ppe_solve import conjugate_gradients
+from .ppe_solve import (conjugate_gradients, inverse_diagonal, laplacian_product,
+                        nested_operator)
 
 LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
                 3: "left the domain", 4: "non-finite state"}
@@ -65,6 +66,9 @@ class Solver:
         if diagonal == "auto":
             diagonal = "none" if sch.vem_plus_solver == "cg" else "wc"
         self.vem2_diagonal = 1.0 if diagonal == "wc" else 0.0
+        self.nested = sch.divergence == "vem+" and sch.vem_plus_laplacian == "nested"
+        self.vem2_source_all = sch.vem_plus_source == "all" or (
+            sch.vem_plus_source == "auto" and self.nested)
         self.ppe_iterations = 0          # of the last converged VEM+ solve
         self.ppe_iterations_total = 0    # since t = 0 (checkpointed)
         self.ppe_residual = 0.0
@@ -149,7 +153,7 @@ class Solver:
         pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
                        self.f_coef, self.support2, d.c0, dt, ph.rho0, self.rhoref,
                        p.kernel_sum, self.vcs, vem2 and not converged,
-                       sc.vem_plus_source == "all", sc.vem_plus_wall_vicinity == "solve",
+                       self.vem2_source_all, sc.vem_plus_wall_vicinity == "solve",
                        self.vem2_diagonal, p.divu, p.p_vcs, p.p_vem2, p.divu_fluid,
                        p.p_vem, p.ppe_new, p.ppe_new2)
         self.domain.refresh(p, "ppe_new", "ppe_new2")
@@ -158,10 +162,13 @@ class Solver:
         if converged:
             p.p_vem2[:] = warm_start
             self.solve_vem_plus(dt)
-        if vem2 and self.case.scheme.vem_plus_pressure == "sum":
-            np.add(p.p_vem, p.p_vem2, out=p.p_corr)
-        elif vem2:
+        secondary_only = vem2 and self.case.scheme.vem_plus_pressure == "secondary"
+        if self.nested:     # p_VEM-II accelerates through its own gradient (acc_vem2)
+            p.p_corr[:] = 0.0 if secondary_only else p.p_vem
+        elif secondary_only:
             p.p_corr[:] = p.p_vem2
+        elif vem2:
+            np.add(p.p_vem, p.p_vem2, out=p.p_corr)
         else:
             p.p_corr[:] = p.p_vem
         self.domain.refresh(p, "p_corr", "p_vcs", "p_vem2")
@@ -169,11 +176,15 @@ class Solver:
                          self.f_coef, self.support2, self.divergence != "none", p.p_corr,
                          vem2 and sc.vem_plus_gradient == "corrected",
                          self.vcs, p.p_vcs, dt, self.shift_cap, p.acc_vem, p.shift)
+        if self.nested:
+            p.acc_vem += p.acc_vem2
 
     def solve_vem_plus(self, dt):
         """p_VEM-II from the paper's eq. 4 solved to vem_plus_tol by conjugate gradients
-        (kernels.ppe, ppe_solve), warm-started from the previous step's p_VEM-II, with the
-        same source and Dirichlet set as the one-sweep solver."""
+        (kernels.ppe, ppe_solve), warm-started from the previous step's p_VEM-II: with the
+        Morris/Cummins Laplacian and the Dirichlet set of the one-sweep solver, or with the
+        nested operator -D(G p / rho) and the fluid-and-wall divergence, whose acceleration
+        -G p / rho it leaves in p.acc_vem2."""
         p, d, sc = self.p, self.d, self.case.scheme
         nb_start, nb_index = self.cells()
         coef = np.empty(len(nb_index))
@@ -184,12 +195,26 @@ class Solver:
         if sc.vem_plus_wall_vicinity == "dirichlet":
             dirichlet |= p.cat == 4
         unknown = (p.kind == FLUID) & ~dirichlet
-        source = p.divu if sc.vem_plus_source == "all" else p.divu_fluid
-        b = np.where(unknown, -source / dt, 0.0)
         d_extra = self.vem2_diagonal / (self.case.physics.rho0 * d.c0 * d.c0 * dt * dt)
-        report = conjugate_gradients(self.domain, self.domain.owned(p), nb_start, nb_index,
-                                     coef, diag, d_extra, unknown, b, p.p_vem2,
-                                     sc.vem_plus_tol, sc.vem_plus_max_iter)
+        if self.nested:
+            volume = p.mass / p.rho
+            product, gradient = nested_operator(
+                self.domain, p, nb_start, nb_index, (self.inv_h, self.f_coef, self.support2),
+                unknown, d_extra)
+            b = np.where(unknown, -volume * p.divu / dt, 0.0)
+            preconditioner = inverse_diagonal(volume * (diag + d_extra), unknown)
+        else:
+            source = p.divu if self.vem2_source_all else p.divu_fluid
+            b = np.where(unknown, -source / dt, 0.0)
+            product = laplacian_product(self.domain, nb_start, nb_index, coef, diag, d_extra,
+                                        unknown)
+            preconditioner = inverse_diagonal(diag + d_extra, unknown)
+        report = conjugate_gradients(self.domain, self.domain.owned(p), product,
+                                     preconditioner, unknown, b, p.p_vem2, sc.vem_plus_tol,
+                                     sc.vem_plus_max_iter)
+        if self.nested:
+            gradient(p.p_vem2, p.acc_vem2)
+            np.negative(p.acc_vem2, out=p.acc_vem2)
         self.ppe_iterations = report.iterations
         self.ppe_iterations_total += report.iterations
         self.ppe_residual = report.residual

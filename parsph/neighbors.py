@@ -2,7 +2,7 @@
 
 The grid's origin and cell size are fixed by the case (not by a rank), and particles are
 ordered by (global cell index, global id); so every particle meets its neighbours in the
-same order whatever the decomposition (design.md property 2). Cells are numbered row by
+same order whatever the decomposition (docs/design.md property 2). Cells are numbered row by
 row (c = cz * ncx + cx), so the three cells of a row of the 3x3 neighbourhood are one
 contiguous range of the sorted arrays.
 """

@@ -56,6 +56,7 @@ WORK_FIELDS = {
     "p_vem": (np.float64, ()),         # p_VEM-I [Pa]
     "p_corr": (np.float64, ()),        # pressure whose acceleration is a_VEM [Pa]
     "acc_vem": (np.float64, (2,)),     # a_VEM of the corrective pressure p_corr
+    "acc_vem2": (np.float64, (2,)),    # a_II = -G p_VEM-II / rho of the nested VEM+ [m/s^2]
     "ppe_new": (np.float64, ()),       # new p_VCS before the vicinity condition
     "ppe_new2": (np.float64, ()),      # new p_VEM-II before the vicinity condition
     "shift": (np.float64, (2,)),       # dr_VCS + dr_OPS of the corrector [m]

@@ -1,6 +1,7 @@
 """Preconditioned conjugate gradients for the symmetric positive definite pressure
-systems of the schemes (kernels.ppe: ppe_coefficients, ppe_matvec), matrix-free over the
-Domain interface.
+systems of the schemes (kernels.ppe: the Morris/Cummins Laplacian ppe_coefficients /
+ppe_matvec, and the nested divergence-of-gradient nested_gradient / nested_product),
+matrix-free over the Domain interface.
 
 Every iteration refreshes the halo copies of the search direction before the product, so a
 row sees its neighbours' values as on one rank, and its dot products are exact sums
@@ -14,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels.ppe import ppe_matvec
+from .kernels.ppe import nested_gradient, nested_product, ppe_matvec
 
 
 @dataclass
@@ -24,18 +25,16 @@ class SolveReport:
     converged: bool
 
 
-def conjugate_gradients(domain, owned, nb_start, nb_index, coef, diag, d, unknown, b, x,
-                        tol, max_iter) -> SolveReport:
-    """Solve (A + d) x = b for the unknown particles, starting from x (the warm start;
-    overwritten with the solution, halo rows refreshed, 0 on every other particle).
+def conjugate_gradients(domain, owned, product, preconditioner, unknown, b, x, tol,
+                        max_iter) -> SolveReport:
+    """Solve M x = b for the unknown particles by conjugate gradients, starting from x (the
+    warm start; overwritten with the solution, halo rows refreshed, 0 on every other
+    particle). `product(v, out)`: out = M v, refreshing v's halo first (0 outside the
+    unknowns); `preconditioner`: the inverse of M's diagonal on the unknowns, 0 elsewhere;
     `owned`: the Domain's owned-row index; b: 0 outside the unknowns."""
     n = len(x)
     x[~unknown] = 0.0
     work = np.zeros(n)
-
-    def product(v, out):
-        domain.refresh_arrays(v)
-        ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, v, out)
 
     def dots(*pairs):
         return domain.exact_sums([u[owned] * v[owned] for u, v in pairs])
@@ -46,9 +45,7 @@ def conjugate_gradients(domain, owned, nb_start, nb_index, coef, diag, d, unknow
         return SolveReport(0, 0.0, True)
     product(x, work)
     r = np.where(unknown, b - work, 0.0)
-    diag_d = diag + d
-    minv = np.divide(1.0, diag_d, out=np.zeros(n), where=unknown & (diag_d > 0.0))
-    z = minv * r
+    z = preconditioner * r
     direction = z.copy()
     rr, rz = dots((r, r), (r, z))
     it = 0
@@ -61,7 +58,7 @@ def conjugate_gradients(domain, owned, nb_start, nb_index, coef, diag, d, unknow
         alpha = rz / pq
         x += alpha * direction
         r -= alpha * work
-        z = minv * r
+        z = preconditioner * r
         rr, rz_new = dots((r, r), (r, z))
         direction = z + (rz_new / rz) * direction
         rz = rz_new
@@ -69,3 +66,39 @@ def conjugate_gradients(domain, owned, nb_start, nb_index, coef, diag, d, unknow
     domain.refresh_arrays(x)
     residual = float(np.sqrt(rr / bb))
     return SolveReport(it, residual, rr <= limit)
+
+
+def inverse_diagonal(diagonal, unknown):
+    """The Jacobi preconditioner: 1 / diagonal on the unknowns with a positive diagonal."""
+    return np.divide(1.0, diagonal, out=np.zeros(len(diagonal)),
+                     where=unknown & (diagonal > 0.0))
+
+
+def laplacian_product(domain, nb_start, nb_index, coef, diag, d, unknown):
+    """v -> (A + d) v with the Morris/Cummins Laplacian (kernels.ppe.ppe_matvec)."""
+    def product(v, out):
+        domain.refresh_arrays(v)
+        ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, v, out)
+    return product
+
+
+def nested_operator(domain, particles, nb_start, nb_index, kernel, unknown, d):
+    """v -> V (K + d) v with K v = -D(G v / rho), the nested operator of
+    kernels.ppe.nested_gradient / nested_product, and the function v -> G v / rho;
+    `kernel` = (inv_h, f_coef, support2)."""
+    p = particles
+    g = np.zeros((p.n, 2))
+    volume = p.mass / p.rho
+
+    def gradient(v, out):
+        domain.refresh_arrays(v)
+        nested_gradient(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, *kernel, v, out)
+
+    def product(v, out):
+        gradient(v, g)
+        domain.refresh_arrays(g)
+        nested_product(p.pos, p.rho, p.mass, p.kind, unknown, nb_start, nb_index, *kernel,
+                       g, out)
+        if d:
+            out += d * volume * v
+    return product, gradient

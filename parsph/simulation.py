@@ -165,7 +165,7 @@ class Run:
         domain = domain or make_domain()
         self.root = domain.rank == 0
         self.lock = lock
-        check_case_inputs(case)
+        check_case_inputs(case, domain.size)
         if resume is None:
             self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite))
         try:

@@ -8,16 +8,17 @@
 # RUN is one run's name (spheric10-dR, spheric10-all, spheric10-dR-c30, spheric10-dR-c40,
 # circ12-dR, circ12-vem-hpdc, circ12-vem+-hpdc, the converged VEM+ runs circ12-vem+cg-hpdc,
 # circ12-vem+cg-hpdc-nocap, circ12-vem+cg2-hpdc (p_VEM-II alone), circ12-vem+cg2-hpdc-nocap,
+# spheric10-all-cg (all schemes with the converged VEM+, to the first impact, 2.75 s),
 # circ50-dR, circ50-vcs, circ50-ops,
 # circ50-ops-vcs, and spheric10-all-dp2, the resolution study, which `all` leaves out), so
 # two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #
-# SPHERIC Test 10 (benchmarks.md §1): dp = 4 mm, 8.35 s, δR-SPH and all schemes on
+# SPHERIC Test 10 (docs/benchmarks.md §1): dp = 4 mm, 8.35 s, δR-SPH and all schemes on
 # (δR-SPH-VEM+-HPDC-VCS-OPS); spheric10-all-dp2 repeats the latter at dp = 2 mm (about 8
 # times the cost: 4 times the particles, half the time step). spheric10-dR-c30 and -c40
 # repeat δR-SPH to the first impact and its ringing (2.75 s) with 1.5 and 2 times the speed
-# of sound (physics.coef_sound 30, 40 instead of 20). Circular tank (benchmarks.md §2) at
+# of sound (physics.coef_sound 30, 40 instead of 20). Circular tank (docs/benchmarks.md §2) at
 # dp = 5 mm (R/dp = 30, 2,166 particles; ~1 h per 50 s run on one core of this machine):
 # 12 s with δR-SPH, δR-SPH-VEM-HPDC, δR-SPH-VEM+-HPDC for the divergence maps; 50 s with
 # δR-SPH, δR-SPH-VCS, δR-SPH-OPS, δR-SPH-OPS-VCS for the drift.
@@ -66,6 +67,7 @@ run_one() {   # run_one NAME: the case and switches of one named run
     spheric10-dR-c30) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set physics.coef_sound=30 ;;
     spheric10-dR-c40) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set physics.coef_sound=40 ;;
     spheric10-all-dp2) launch "$1" "${SPHERIC[@]}" "${ALL_ON[@]}" --set particles.dp=0.002 ;;
+    spheric10-all-cg) launch "$1" "${SPHERIC[@]}" "${ALL_ON[@]}" --set 'scheme.vem_plus_solver="cg"' --set time.t_end=2.75 ;;
     circ12-dR)       launch "$1" "${CIRC12[@]}" ;;
     circ12-vem-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem"' --set scheme.hpdc=true ;;
     circ12-vem+-hpdc) launch "$1" "${CIRC12[@]}" --set 'scheme.divergence="vem+"' --set scheme.hpdc=true ;;
@@ -85,7 +87,7 @@ GROUP_spheric=(spheric10-dR spheric10-all)
 GROUP_soundspeed=(spheric10-dR-c30 spheric10-dR-c40)
 GROUP_circular12=(circ12-dR circ12-vem-hpdc circ12-vem+-hpdc)
 GROUP_vemcg=(circ12-vem+cg-hpdc circ12-vem+cg-hpdc-nocap circ12-vem+cg2-hpdc
-             circ12-vem+cg2-hpdc-nocap)
+             circ12-vem+cg2-hpdc-nocap spheric10-all-cg)
 GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
 
 [ $# -gt 0 ] || set -- all

@@ -36,7 +36,7 @@ def test_experiment_peaks_are_the_documented_ones():
     t, p = read_pressure_csv(EXPERIMENT)
     for (te, pe), (tp, pp) in zip(SPHERIC10_IMPACTS, impact_peaks(t, p, [x for x, _ in
                                                                         SPHERIC10_IMPACTS])):
-        assert abs(tp - te) < 0.003, (te, tp)        # benchmarks.md §1, to its 3 decimals
+        assert abs(tp - te) < 0.003, (te, tp)        # docs/benchmarks.md §1, to its 3 decimals
         assert abs(pp - pe) < 0.006 * pe, (pe, pp)
 
 

@@ -1,4 +1,4 @@
-"""Rank-count invariance and failure handling under mpiexec (design.md property 2).
+"""Rank-count invariance and failure handling under mpiexec (docs/design.md property 2).
 
 Each run is a subprocess `mpiexec -n N python -m mpi4py -m parsph.cli run ...` with a
 timeout; 4 ranks on this 2-core machine are oversubscribed on purpose.

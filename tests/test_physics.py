@@ -1,4 +1,4 @@
-"""Short physics runs checked against analytic values (benchmarks.md §3, §4) and against
+"""Short physics runs checked against analytic values (docs/benchmarks.md §3, §4) and against
 exact discrete properties of the scheme (mass, momentum, rigid wall motion).
 
 Budget: about 4 minutes on one core for the whole file. Every simulation runs once in a
@@ -32,7 +32,7 @@ def fluid_momentum(p):
 
 
 # ------------------------------------------------------------------------------------
-# Hydrostatic tank (benchmarks.md §3): dp = 0.02, 1 s
+# Hydrostatic tank (docs/benchmarks.md §3): dp = 0.02, 1 s
 # ------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
@@ -119,7 +119,7 @@ def test_hydrostatic_mass_and_volume(hydro):
 
 
 # ------------------------------------------------------------------------------------
-# Linear standing wave (benchmarks.md §4): g = 1, L = 2, H = 1, k = pi
+# Linear standing wave (docs/benchmarks.md §4): g = 1, L = 2, H = 1, k = pi
 # ------------------------------------------------------------------------------------
 
 def zero_crossings(t, y):
@@ -135,7 +135,7 @@ def standing_wave():
     s = build_solver(case)
     g = s.d.g_abs
     L, H = case.tank.length, case.fluid.depth
-    k = 2 * math.pi / L                   # wavelength = tank length (benchmarks.md §4)
+    k = 2 * math.pi / L                   # wavelength = tank length (docs/benchmarks.md §4)
     assert k == pytest.approx(math.pi)
     omega = math.sqrt(g * k * math.tanh(k * H))
     T = 2 * math.pi / omega

@@ -414,6 +414,16 @@ def test_an_unwritable_output_directory_is_one_line(tmp_path):
         umount(ro)
 
 
+def test_more_ranks_than_slabs_is_refused_before_any_file(tmp_path):
+    out = tmp_path / "out"
+    # dp = 0.2 m: the hydrostatic tank's grid has 5 cell columns, one slab each at least
+    code, job = run_to_end(6, tmp_path, out, "run", RUNS / "hydrostatic.toml", "-o", out,
+                           "--set", "particles.dp=0.2")
+    assert code == 2, job.stderr()
+    one_error_line(job, "6 MPI ranks but the case has only 5 cell columns")
+    assert not out.exists()
+
+
 def test_a_bare_word_is_a_string_only_for_string_keys(tmp_path):
     info = Launched(serial_command("info", DEMO, "--set", "scheme.divergence=vem"), tmp_path,
                     env=serial_env())

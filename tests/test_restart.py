@@ -1,4 +1,4 @@
-"""Checkpoints and restart (design.md property 3): a run interrupted and continued from a
+"""Checkpoints and restart (docs/design.md property 3): a run interrupted and continued from a
 checkpoint, on the same or another rank count, is the run that was never interrupted.
 
 Case: runs/demo.toml (SPHERIC Test 10 at dp = 7.5 mm, 1440 fluid + 1568 wall particles)

@@ -1,7 +1,7 @@
 """Each enhanced scheme does its job: runs that differ only in the scheme under test
-(docs/theory.md §5-§8, §12; benchmarks.md §2), plus the all-schemes robustness run.
+(docs/theory.md §5-§8, §12; docs/benchmarks.md §2), plus the all-schemes robustness run.
 
-Cases: the circular tank of benchmarks.md §2 (runs/circular_tank.toml, R = 0.15 m, swayed
+Cases: the circular tank of docs/benchmarks.md §2 (runs/circular_tank.toml, R = 0.15 m, swayed
 near resonance) at dp = 0.01 m (324 fluid particles, ~12 200 steps for 2 s); a coarse
 dam break for the OPS surface projection; SPHERIC Test 10 at its own dp = 0.004 m for the
 10^4-step robustness run. Every simulation runs once (module-scoped cache) and the tests
@@ -152,7 +152,7 @@ def test_vem_hpdc_lowers_interior_divergence(circular):
 
 @pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in docs/theory.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
 def test_vem_hpdc_lowers_divu_rms(circular):
-    # The paper's claim (benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
+    # The paper's claim (docs/benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
     # Required: by more than 3 %. Measured: 1.008 x δR-SPH (1.004 with cfl = 0.2001), the
     # surface rms 1.028 x (1.023): no reduction. This test FAILS with parsph 0.1.0 (xfail, strict: a pass is reported); the
     # reasons are in the report (the rms is dominated by the surface and wall-vicinity
@@ -263,7 +263,7 @@ def test_vcs_removes_kernel_density_drift(circular):
 
 
 # ------------------------------------------------------------------------------------
-# 3. OPS alone expands the fluid; with VCS it does not (docs/theory.md §8.4, benchmarks.md §2)
+# 3. OPS alone expands the fluid; with VCS it does not (docs/theory.md §8.4, docs/benchmarks.md §2)
 # ------------------------------------------------------------------------------------
 
 def test_ops_expands_the_fluid_unless_vcs(circular):

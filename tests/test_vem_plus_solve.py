@@ -20,7 +20,7 @@ from mpitools import RUNS
 from parsph.config import load_case
 from parsph.kernels import FLUID
 from parsph.kernels.ppe import ppe_coefficients, ppe_matvec
-from parsph.ppe_solve import conjugate_gradients
+from parsph.ppe_solve import conjugate_gradients, inverse_diagonal, laplacian_product
 from parsph.simulation import build_solver
 
 L, H = 1.0, 0.5
@@ -52,8 +52,9 @@ def tank():
 def solve(tank, b, x0=None, tol=1e-10, d=0.0):
     s, coef, diag, unknown, _ = tank
     x = np.zeros(s.p.n) if x0 is None else x0.copy()
-    report = conjugate_gradients(s.domain, s.domain.owned(s.p), *s.cells(), coef, diag, d,
-                                 unknown, b, x, tol, 5000)
+    product = laplacian_product(s.domain, *s.cells(), coef, diag, d, unknown)
+    report = conjugate_gradients(s.domain, s.domain.owned(s.p), product,
+                                 inverse_diagonal(diag + d, unknown), unknown, b, x, tol, 5000)
     return x, report
 
 
@@ -142,3 +143,84 @@ def test_converged_vem_plus_of_a_divergence_free_flow_is_zero():
     inner = fluid & (s.p.cat == 3)
     assert s.ppe_residual <= case.scheme.vem_plus_tol and s.ppe_iterations > 0
     assert np.median(s.p.p_vem2[inner]) > 0.0
+
+
+# ------------------------------------------------------------------------------------------
+# the nested operator (scheme.vem_plus_laplacian = "nested", docs/theory.md §12.6)
+# ------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def swirling():
+    """The hydrostatic tank (dp = 0.02 m) with a velocity field that is not divergence
+    free: a swirl plus a compression, and the tank's walls at rest."""
+    case = load_case(RUNS / "hydrostatic.toml", [
+        "particles.dp=0.02", 'scheme.divergence="vem+"', 'scheme.vem_plus_solver="cg"',
+        'scheme.vem_plus_laplacian="nested"', 'scheme.vem_plus_pressure="secondary"',
+        "scheme.vem_plus_tol=1e-9", "scheme.vem_plus_max_iter=50000"])
+    s = build_solver(case)
+    p = s.p
+    fluid = p.kind == FLUID
+    x, z = p.pos[fluid, 0] - 0.5, p.pos[fluid, 1] - 0.25
+    p.vel[fluid, 0] = -z * 0.3 - 0.2 * x * np.cos(7 * z)
+    p.vel[fluid, 1] = x * 0.3 + 0.1 * np.sin(9 * x)
+    s.preinteraction()
+    return s
+
+
+def test_the_nested_gradient_is_minus_the_adjoint_of_the_divergence(swirling):
+    from parsph.kernels.ppe import nested_gradient
+    s = swirling
+    p = s.p
+    fluid = p.kind == FLUID
+    rng = np.random.default_rng(5)
+    q = np.where(fluid, rng.normal(size=p.n), 0.0)
+    g = np.zeros((p.n, 2))
+    nested_gradient(p.pos, p.rho, p.mass, p.kind, *s.cells(), s.inv_h, s.f_coef, s.support2,
+                    q, g)
+    # <q, D u>_V = -<u, G q>_V for a fluid velocity field u (walls at rest): D from the
+    # diagnostic divergence of the solver (§11), G = rho * g
+    u = np.where(fluid[:, None], rng.normal(size=(p.n, 2)), 0.0)
+    p.vel[:] = u
+    s.preinteraction()
+    volume = p.mass / p.rho
+    lhs = np.sum((volume * q * p.divu)[fluid])
+    rhs = -np.sum((volume[:, None] * u * p.rho[:, None] * g)[fluid])
+    assert abs(lhs - rhs) <= 1e-12 * np.sum(np.abs(volume * q * p.divu)[fluid])
+
+
+def test_one_nested_projection_removes_the_divergence(swirling):
+    # u' = u + dt a_II with a_II = -G p_II / rho: the fluid-and-wall divergence of the
+    # unknown particles goes to zero (to the solver's tolerance); with the Morris operator
+    # it does not (benchmarks/vem_projection.py measures both on a developed flow)
+    s = swirling
+    p = s.p
+    fluid = p.kind == FLUID
+    x, z = p.pos[fluid, 0] - 0.5, p.pos[fluid, 1] - 0.25
+    p.vel[fluid, 0] = -z * 0.3 - 0.2 * x * np.cos(7 * z)
+    p.vel[fluid, 1] = x * 0.3 + 0.1 * np.sin(9 * x)
+    p.vel[~fluid] = 0.0
+    s.preinteraction()
+    before = p.divu.copy()
+    s.scheme_preinteraction(s.dt)
+    unknown = fluid & ~np.isin(p.cat, (0, 1, 4))
+    # the nested operator is badly conditioned (its gradient is blind to a checkerboard
+    # pressure on the lattice, docs/theory.md §12.6): thousands of iterations here
+    assert s.ppe_residual <= 1e-9 and s.ppe_iterations > 10
+    p.vel[fluid] += s.dt * p.acc_vem2[fluid]
+    s.preinteraction()
+    ratio = np.abs(p.divu[unknown]).max() / np.abs(before[unknown]).max()
+    print(f"nested projection: {s.ppe_iterations} iterations, max |div u| after / before "
+          f"{ratio:.2e}")
+    assert ratio < 1e-6
+
+
+def test_the_nested_solve_is_the_same_on_any_rank_count(tmp_path):
+    # 50 iterations a step (not converged: the same iterates on any rank count anyway)
+    from mpitools import assert_identical, assert_timeseries_match, run_parsph
+    nested = ['scheme.divergence="vem+"', "scheme.hpdc=true", 'scheme.vem_plus_solver="cg"',
+              'scheme.vem_plus_laplacian="nested"', "scheme.vem_plus_max_iter=50",
+              "time.max_steps=40",
+              "output.timeseries_every=0.001", "output.fields_every=0"]
+    runs = {n: run_parsph(n, RUNS / "demo.toml", tmp_path / f"n{n}", nested) for n in (1, 3)}
+    assert_identical(runs[1], runs[3])
+    assert_timeseries_match(runs[1], runs[3])

@@ -203,3 +203,76 @@ def ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, p, out):
         for k in range(nb_start[i], nb_start[i + 1]):
             s -= coef[k] * p[nb_index[k]]
         out[i] = s
+
+
+# ------------------------------------------------------------------------------------------
+# The nested operator (scheme.vem_plus_laplacian = "nested"): eq. 4's div(grad p / rho)
+# written with parsph's own SPH divergence and gradient, so that one converged solve
+# removes the discrete divergence it starts from:
+#     D_i u = sum_{j in F+B} V_j (u_j - u_i) . grad_i W_ij       (the <div u> of §11; walls
+#                                                                  move with the tank)
+#     G_i p = sum_{j in F+B} V_j (p_i + p_j) grad_i W_ij,  p = 0 on walls,
+# G = -D^T in the inner product sum_i V_i (.)(.) (summation by parts), so
+#     K p = -D(G p / rho)  is symmetric positive semi-definite in that inner product,
+# and K p = -<div u>/dt makes D(u - dt G p / rho) = 0 on the unknown particles. The
+# acceleration is a_II = -G p / rho. Units: G p / rho in m/s^2 per Pa... G p in Pa/m.
+# ------------------------------------------------------------------------------------------
+
+@numba.njit(parallel=True, cache=True)
+def nested_gradient(pos, rho, mass, kind, nb_start, nb_index, inv_h, f_coef, support2, p,
+                    out):
+    """out_i = G_i p / rho_i [m/s^2 per unit of p/rho... i.e. Pa/m over kg/m^3] for fluid
+    i (p read on fluid neighbours only, walls count with p = 0); 0 for walls."""
+    for i in prange(pos.shape[0]):
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+        if kind[i] != FLUID:
+            continue
+        gx = 0.0
+        gz = 0.0
+        pi = p[i]
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            kj = kind[j]
+            if kj != FLUID and kj != WALL:
+                continue
+            dx = pos[i, 0] - pos[j, 0]
+            dz = pos[i, 1] - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
+            c = mass[j] / rho[j] * (pi + (p[j] if kj == FLUID else 0.0)) * fr
+            gx += c * dx
+            gz += c * dz
+        out[i, 0] = gx / rho[i]
+        out[i, 1] = gz / rho[i]
+
+
+@numba.njit(parallel=True, cache=True)
+def nested_product(pos, rho, mass, kind, unknown, nb_start, nb_index, inv_h, f_coef,
+                   support2, g, out):
+    """out_i = -V_i D_i g for unknown i (g on fluid neighbours, 0 on walls), 0 elsewhere:
+    the V-weighted product of K with the p that gave g = G p / rho."""
+    for i in prange(pos.shape[0]):
+        if not unknown[i]:
+            out[i] = 0.0
+            continue
+        s = 0.0
+        gxi = g[i, 0]
+        gzi = g[i, 1]
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            kj = kind[j]
+            if kj != FLUID and kj != WALL:
+                continue
+            dx = pos[i, 0] - pos[j, 0]
+            dz = pos[i, 1] - pos[j, 1]
+            r2 = dx * dx + dz * dz
+            if r2 > support2 or r2 < 1e-18:
+                continue
+            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
+            gx = g[j, 0] if kj == FLUID else 0.0
+            gz = g[j, 1] if kj == FLUID else 0.0
+            s += mass[j] / rho[j] * fr * ((gx - gxi) * dx + (gz - gzi) * dz)
+        out[i] = -mass[i] / rho[i] * s

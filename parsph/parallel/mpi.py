@@ -1,7 +1,7 @@
 """The Domain interface on several MPI ranks: slabs of cell columns along x, halos of one
 cell column on each side, migration, load balance and reductions.
 
-Bit-identical results on any rank count follow from (design.md property 2):
+Bit-identical results on any rank count follow from (docs/design.md property 2):
   * the cell grid is global and a rank's slab is a range of whole cell columns;
   * a rank holds its owned particles and every particle of the two adjacent columns (the
     halo), so the neighbour list of an owned particle, built from the 3x3 cells around it
