@@ -35,27 +35,36 @@ _LOW_MASK = (1 << _LOW_BITS) - 1
 
 
 @numba.njit(cache=True)
-def _accumulate(x, high, low, special):
-    """Add the terms x to the bins: high[k] 2^26 + low[k] counts units of 2^(k - OFFSET);
-    special = [n_nan, n_pos_inf, n_neg_inf]. Returns the lowest and highest bin used."""
+def _accumulate(bits, high, low, special):
+    """Add the terms (their IEEE-754 bits, int64) to the bins: high[k] 2^26 + low[k] counts
+    units of 2^(k - OFFSET); special = [n_nan, n_pos_inf, n_neg_inf]. A normal double is
+    (2^52 + fraction) 2^(E - 1075) with E its biased exponent, a subnormal fraction
+    2^-1074: bin E + 51, or 52. Returns the lowest and highest bin used."""
     k_lo = _N_BINS
     k_hi = -1
-    for i in range(x.size):
-        v = x[i]
-        if v != v:
-            special[0] += 1
+    frac_mask = np.int64((1 << 52) - 1)
+    for i in range(bits.size):
+        b = bits[i]
+        biased = (b >> 52) & 0x7FF
+        frac = b & frac_mask
+        if biased == 0x7FF:                 # inf or NaN
+            if frac != 0:
+                special[0] += 1
+            elif b < 0:
+                special[2] += 1
+            else:
+                special[1] += 1
             continue
-        if v == math.inf:
-            special[1] += 1
-            continue
-        if v == -math.inf:
-            special[2] += 1
-            continue
-        if v == 0.0:
-            continue
-        m, e = math.frexp(v)                # v = m 2^e, 0.5 <= |m| < 1
-        mant = np.int64(m * 9007199254740992.0)   # m 2^53: an exact integer
-        k = e - 53 + OFFSET
+        if biased == 0:
+            if frac == 0:
+                continue                    # +0 or -0
+            mant = frac
+            k = 52
+        else:
+            mant = frac | (np.int64(1) << 52)
+            k = biased + 51
+        if b < 0:
+            mant = -mant
         hi = mant >> _LOW_BITS              # floor: mant = hi 2^26 + lo, 0 <= lo < 2^26
         high[k] += hi
         low[k] += mant - (hi << _LOW_BITS)
@@ -100,7 +109,7 @@ def partial_sum(x) -> np.ndarray:
     high = np.zeros(_N_BINS, dtype=np.int64)
     low = np.zeros(_N_BINS, dtype=np.int64)
     special = np.zeros(3, dtype=np.int64)
-    k_lo, k_hi = _accumulate(x, high, low, special)
+    k_lo, k_hi = _accumulate(x.view(np.int64), high, low, special)
     total = 0
     if k_hi >= 0:
         words = np.zeros(_N_WORDS, dtype=np.int64)

@@ -1,4 +1,5 @@
-"""ParticleSet: the structure-of-arrays of one rank's particles (owned first, then halo).
+"""ParticleSet: the structure-of-arrays of one rank's particles, owned and halo copies together
+in one (cell, gid) order (the Domain marks the owned ones).
 
 Two kinds of field: *state* fields are the particle state that checkpoints and final.h5
 hold (everything the next step reads); *work* fields are recomputed every step. Both are

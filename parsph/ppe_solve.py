@@ -35,9 +35,12 @@ def conjugate_gradients(domain, owned, product, preconditioner, unknown, b, x, t
     n = len(x)
     x[~unknown] = 0.0
     work = np.zeros(n)
+    mine = np.zeros(n, dtype=bool)
+    mine[owned] = True
+    rows = np.flatnonzero(mine & unknown)    # the terms of every dot product
 
     def dots(*pairs):
-        return domain.exact_sums([u[owned] * v[owned] for u, v in pairs])
+        return domain.exact_sums([u[rows] * v[rows] for u, v in pairs])
 
     (bb,) = dots((b, b))
     if bb == 0.0:                    # no source: the solution is 0, exactly
