@@ -16,7 +16,7 @@ demo: setup
 	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo/plots
 
 test: setup
-	$(ENV) $(PY) -m pytest -q --color=no tests
+	$(ENV) $(PY) -m pytest -q --color=no --durations=25 tests
 
 bench: setup
 	$(ENV) NUMBA_NUM_THREADS=1 $(PY) benchmarks/throughput.py

@@ -54,6 +54,20 @@ def _out(x, scalar):
     return float(x) if scalar else x
 
 
+def _whitespace_table(text):
+    """The (rows, 2) table of a well-formed whitespace-separated file with '#' comments,
+    parsed at numpy's speed (a measured table has ~10^5 rows); None for anything else,
+    which the line-by-line reader then parses or rejects with the offending line."""
+    try:
+        table = np.loadtxt(text.splitlines(), comments="#", ndmin=2)
+    except ValueError:
+        return None
+    if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] < 2 \
+            or not np.all(np.isfinite(table)) or np.any(np.diff(table[:, 0]) <= 0.0):
+        return None
+    return table
+
+
 # --------------------------------------------------------------------------- #
 # tabulated roll
 # --------------------------------------------------------------------------- #
@@ -84,7 +98,8 @@ class RollTable:
     exact derivative of a moving average of theta, integrating it in time
     still returns theta to within O(delta^2 theta'').
 
-    Fit attributes (set by :meth:`fit`, ``None`` before; radians, rad/s):
+    Fit attributes (fitted on first use when ``after_end="fit"``, ``None`` with "hold";
+    radians, rad/s):
     ``fit_amplitude`` (A >= 0), ``fit_omega``, ``fit_phase`` (in (-pi, pi]),
     ``fit_offset`` (c), ``fit_rms`` (rms residual over the fitted rows).
     """
@@ -112,10 +127,30 @@ class RollTable:
         self.after_end = after_end
         self.fit_from = _finite("fit_from", fit_from)
         self.derivative_step = _positive("derivative_step", derivative_step)
-        self.fit_amplitude = self.fit_omega = self.fit_phase = None
-        self.fit_offset = self.fit_rms = None
+        self._fitted = None       # (A, omega, phi, c, rms) once fitted
         if after_end == "fit":
+            # the fit itself waits until it is needed (a time past the table's end, or
+            # a fit_* attribute): runs that end inside the table never pay for it
+            self._fit_rows()
+
+    def _fit_rows(self):
+        sel = self.times >= self.fit_from
+        if int(sel.sum()) < 8:
+            raise ValueError(f"fit_from={self.fit_from} leaves {int(sel.sum())} table rows; "
+                             f"need at least 8 for the sine fit")
+        return self.times[sel], self.angles[sel]
+
+    def _fit_attribute(self, index):
+        if self._fitted is None and self.after_end == "fit":
             self.fit()
+        return None if self._fitted is None else self._fitted[index]
+
+    fit_amplitude = property(lambda self: self._fit_attribute(0), doc="A >= 0 (rad)")
+    fit_omega = property(lambda self: self._fit_attribute(1), doc="omega (rad/s)")
+    fit_phase = property(lambda self: self._fit_attribute(2), doc="phi in (-pi, pi]")
+    fit_offset = property(lambda self: self._fit_attribute(3), doc="c (rad)")
+    fit_rms = property(lambda self: self._fit_attribute(4),
+                       doc="rms residual over the fitted rows (rad)")
 
     # ------------------------------------------------------------------ io
     @classmethod
@@ -131,6 +166,10 @@ class RollTable:
             text = path.read_text()
         except OSError as exc:
             raise ValueError(f"cannot read roll table {path}: {exc.strerror}") from None
+        table = _whitespace_table(text)
+        if table is not None:
+            return cls(table[:, 0], table[:, 1], after_end=after_end, fit_from=fit_from,
+                       derivative_step=derivative_step)
         times, angles, lines = [], [], []
         for lineno, line in enumerate(text.splitlines(), start=1):
             s = line.strip()
@@ -171,11 +210,7 @@ class RollTable:
         of the linear least-squares fit of (sin omega t, cos omega t, 1).
         Sets and returns (A, omega, phi, c) in radians / rad/s.
         """
-        sel = self.times >= self.fit_from
-        t, y = self.times[sel], self.angles[sel]
-        if t.size < 8:
-            raise ValueError(f"fit_from={self.fit_from} leaves {t.size} table rows; "
-                             f"need at least 8 for the sine fit")
+        t, y = self._fit_rows()
         span = t[-1] - t[0]
         n = t.size
         tu = np.linspace(t[0], t[-1], n)
@@ -214,16 +249,13 @@ class RollTable:
                 f2 = solve(c2)[0]
         w = 0.5 * (a + b)
         ss, (ps, pc, c) = solve(w)
-        self.fit_amplitude = float(math.hypot(ps, pc))
-        self.fit_omega = float(w)
-        self.fit_phase = float(math.atan2(pc, ps))
-        self.fit_offset = float(c)
-        self.fit_rms = float(math.sqrt(ss / t.size))
-        return self.fit_amplitude, self.fit_omega, self.fit_phase, self.fit_offset
+        self._fitted = (float(math.hypot(ps, pc)), float(w), float(math.atan2(pc, ps)),
+                        float(c), float(math.sqrt(ss / t.size)))
+        return self._fitted[:4]
 
     def fit_value(self, t):
         """theta_fit(t) (rad); requires :meth:`fit` to have been run."""
-        if self.fit_omega is None:
+        if self._fitted is None:
             self.fit()
         t = np.asarray(t, dtype=np.float64)
         return (self.fit_amplitude * np.sin(self.fit_omega * t + self.fit_phase)

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,34 +82,55 @@ def signal_tree(pid, sig):
             pass
 
 
-class Launched:
-    """A parsph command in the background, its stdout and stderr in files; waited on for
-    as long as its outputs (those files and the run's log) keep changing."""
+def tree_cpu_ticks(pid):
+    """CPU time (clock ticks, user + system) used so far by pid and its descendants."""
+    total = 0
+    for p in process_tree(pid):
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
 
-    def __init__(self, cmd, workdir, log=None, env=None):
+
+class Launched:
+    """A command in the background, its stdout and stderr in files; waited on for as long
+    as its outputs (those files and the run's log) keep changing. `cpu_is_progress` also
+    counts CPU time used as progress: for commands that compute silently (analysis
+    scripts, serial runs), never for MPI jobs, whose ranks spin when they hang."""
+
+    def __init__(self, cmd, workdir, log=None, env=None, cwd=None, cpu_is_progress=False,
+                 watch=()):
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         n = len(list(self.workdir.glob("stdout-*")))
         self.stdout_path = self.workdir / f"stdout-{n}"
         self.stderr_path = self.workdir / f"stderr-{n}"
         self.log = Path(log) if log else None
+        self.cpu_is_progress = cpu_is_progress
+        self.watched = [self.log, *map(Path, watch)]   # files whose changes are progress
         with open(self.stdout_path, "w") as o, open(self.stderr_path, "w") as e:
-            self.proc = subprocess.Popen([str(c) for c in cmd], stdout=o, stderr=e, env=env)
+            self.proc = subprocess.Popen([str(c) for c in cmd], stdout=o, stderr=e, env=env,
+                                         cwd=cwd)
 
     def _progress(self):
         marks = []
-        for p in (self.stdout_path, self.stderr_path, self.log):
+        for p in (self.stdout_path, self.stderr_path, *self.watched):
             try:
                 st = os.stat(p) if p else None
                 marks.append((st.st_size, st.st_mtime_ns) if st else None)
             except OSError:
                 marks.append(None)
+        if self.cpu_is_progress:
+            marks.append(tree_cpu_ticks(self.proc.pid))
         return marks
 
-    def _wait_until(self, done, what):
+    def _wait_until(self, done, what, poll=0.1):
         last, since = self._progress(), time.monotonic()
         while not done():
-            time.sleep(0.1)
+            time.sleep(poll)
             now = self._progress()
             if now != last:
                 last, since = now, time.monotonic()
@@ -124,17 +146,29 @@ class Launched:
         self._wait_until(lambda: self.proc.poll() is not None, "waiting for the run to end")
         return self.proc.returncode
 
-    def wait_for_log(self, text):
-        """Until `text` is in the run's log (fails if the run ends first)."""
+    def _wait_for(self, present, what, poll=0.1):
+        """Until present() (fails if the process ends first)."""
         def seen():
-            if self.log and self.log.exists() and text in self.log.read_text():
+            if present():
                 return True
             if self.proc.poll() is not None:
-                raise AssertionError(f"the run ended (exit {self.proc.returncode}) before "
-                                     f"{text!r} appeared in its log; stderr:\n"
-                                     f"{self.stderr()[-2000:]}")
+                raise AssertionError(f"the process ended (exit {self.proc.returncode}) "
+                                     f"before {what}; stderr:\n{self.stderr()[-2000:]}")
             return False
-        self._wait_until(seen, f"waiting for {text!r} in {self.log}")
+        self._wait_until(seen, f"waiting for {what}", poll)
+
+    def wait_for_log(self, text):
+        """Until `text` is in the run's log (fails if the run ends first)."""
+        self._wait_for(lambda: bool(self.log and self.log.exists()
+                                    and text in self.log.read_text()),
+                       f"{text!r} in {self.log}")
+
+    def wait_for_file(self, path):
+        """Until `path` exists (fails if the process ends first)."""
+        self._wait_for(Path(path).exists, f"{path} to appear", poll=0.01)
+
+    def send_signal(self, sig):
+        self.proc.send_signal(sig)
 
     def pause(self):
         signal_tree(self.proc.pid, signal.SIGSTOP)
@@ -157,6 +191,22 @@ class Launched:
     def parsph_lines(self):
         """The lines parsph itself wrote to stderr (Open MPI adds banners of its own)."""
         return [l for l in self.stderr().splitlines() if l.startswith("parsph")]
+
+
+def run_watched(cmd, log=None, env=None, cwd=None, cpu_is_progress=False, watch=()):
+    """subprocess.run without a deadline: the command may take as long as it needs while
+    its output, its `log`, the files in `watch` (or, with `cpu_is_progress`, its CPU time)
+    keep advancing; it fails as hung after STALL_S s without any. Returns a
+    CompletedProcess (text)."""
+    with tempfile.TemporaryDirectory(prefix="parsph-watched-") as d:
+        job = Launched(cmd, d, log=log, env=env, cwd=cwd, cpu_is_progress=cpu_is_progress,
+                       watch=watch)
+        try:
+            code = job.wait()
+        finally:
+            job.kill()
+        return subprocess.CompletedProcess([str(c) for c in cmd], code, job.stdout(),
+                                           job.stderr())
 
 
 def serial_env():

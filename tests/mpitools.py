@@ -1,12 +1,12 @@
 """Helpers shared by the tests that launch parsph under mpiexec."""
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
 import h5py
 import numpy as np
+from faults import run_watched
 
 from parsph.analysis import open_run
 from parsph.io.state import diff_states
@@ -20,7 +20,11 @@ ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
 def mpi_env():
     env = dict(os.environ)
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1",
+               # the tests oversubscribe the cores on purpose: a rank that waits must yield
+               # its core, not spin (3 ranks of a conjugate-gradient run sharing one busy
+               # core: 252 s spinning, 100 s yielding, measured)
+               OMPI_MCA_mpi_yield_when_idle="1")
     return env
 
 
@@ -34,12 +38,13 @@ def sets(overrides):
     return [x for o in overrides for x in ("--set", o)]
 
 
-def run_parsph(n, case, out, overrides, timeout=600, command="run"):
-    """`parsph run case -o out` (or `parsph restart out`) on n ranks; asserts success and
-    that the run really had n ranks."""
+def run_parsph(n, case, out, overrides, command="run"):
+    """`parsph run case -o out` (or `parsph restart out`) on n ranks, for as long as its
+    log advances; asserts success and that the run really had n ranks."""
     args = ("run", case, "-o", out) if command == "run" else ("restart", out)
-    res = subprocess.run(parsph_command(n, *args, *sets(overrides)), capture_output=True,
-                         text=True, timeout=timeout, env=mpi_env())
+    # progress: the log, and the time series (a run may be told not to print progress)
+    res = run_watched(parsph_command(n, *args, *sets(overrides)), log=Path(out) / "log.txt",
+                      watch=[Path(out) / "timeseries.h5"], env=mpi_env())
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     with h5py.File(out / "final.h5") as f:
         assert int(f.attrs["ranks"]) == n   # catches silent singletons

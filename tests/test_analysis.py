@@ -1,13 +1,13 @@
 """The analysis layer: the peak finder and the drift numbers on signals with known answers,
 checkpoints read back through xarray against the in-run time series, and the analysis
 scripts on a short real run."""
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import xarray as xr
+from faults import run_watched
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
                              nearest_neighbour_distance, open_checkpoints, open_run,
@@ -169,31 +169,27 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
                              "pressure_peaks_sampled.md"],
              ["--sample-every", "0.01"]),
             ("drift.py", ["drift.png", "drift.md", "drift_windows.md"], [])):
-        res = subprocess.run([sys.executable, str(ROOT / "analysis" / script), str(short_run),
-                              "-o", str(tmp_path), *options], capture_output=True, text=True,
-                             timeout=120)
+        res = run_watched([sys.executable, str(ROOT / "analysis" / script), str(short_run),
+                              "-o", str(tmp_path), *options], cpu_is_progress=True)
         assert res.returncode == 0, res.stderr
         for name in outputs:
             assert (tmp_path / name).stat().st_size > 0
     for field in ("divu", "kernel_density"):
-        res = subprocess.run([sys.executable, str(ROOT / "analysis" / "fields.py"),
+        res = run_watched([sys.executable, str(ROOT / "analysis" / "fields.py"),
                               str(short_run), str(short_run), "-o", str(tmp_path), "--field",
-                              field, "--times", "0.02", "0.04"], capture_output=True,
-                             text=True, timeout=120)
+                              field, "--times", "0.02", "0.04"], cpu_is_progress=True)
         assert res.returncode == 0, res.stderr
         assert (tmp_path / f"fields_{field}.png").stat().st_size > 0
-    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "arrangement.py"),
-                          str(short_run), "-o", str(tmp_path), "--times", "0", "0.04"],
-                         capture_output=True, text=True, timeout=120)
+    res = run_watched([sys.executable, str(ROOT / "analysis" / "arrangement.py"),
+                          str(short_run), "-o", str(tmp_path), "--times", "0", "0.04"], cpu_is_progress=True)
     assert res.returncode == 0, res.stderr
     rows = (tmp_path / "arrangement.md").read_text().splitlines()[2:]
     # t = 0 is the initial square lattice: every inner nearest neighbour 1 dp away
     assert len(rows) == 2 and "| 0.00 |" in rows[0]
     assert [float(x) for x in rows[0].split("|")[4:7]] == [1.0, 1.0, 1.0]
     rep = tmp_path / "report"
-    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "report.py"), str(short_run),
-                          "-o", str(rep), "--divu-times", "0.02", "--density-times", "0.04"],
-                         capture_output=True, text=True, timeout=180)
+    res = run_watched([sys.executable, str(ROOT / "analysis" / "report.py"), str(short_run),
+                          "-o", str(rep), "--divu-times", "0.02", "--density-times", "0.04"], cpu_is_progress=True)
     assert res.returncode == 0, res.stderr
     text = (rep / "report.md").read_text()
     for figure in ("drift.png", "pressure.png", "fields_divu.png", "fields_kernel_density.png"):
@@ -204,7 +200,6 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     assert len(sampled) == 4 + 4 and sampled[-1].startswith("| δR-SPH-VEM+-HPDC-VCS-OPS")
     table = (tmp_path / "drift.md").read_text().splitlines()
     assert len(table) == 3 and "δR-SPH-VEM+-HPDC-VCS-OPS" in table[2]
-    res = subprocess.run([sys.executable, str(ROOT / "analysis" / "drift.py"),
-                          str(tmp_path / "missing"), "-o", str(tmp_path)],
-                         capture_output=True, text=True, timeout=60)
+    res = run_watched([sys.executable, str(ROOT / "analysis" / "drift.py"),
+                          str(tmp_path / "missing"), "-o", str(tmp_path)], cpu_is_progress=True)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -11,6 +10,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from faults import run_watched
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / "runs"
@@ -18,9 +18,8 @@ _EXE = Path(sys.executable).with_name("parsph")
 PARSPH = [str(_EXE)] if _EXE.exists() else [sys.executable, "-m", "parsph.cli"]
 
 
-def parsph(*args, cwd=None, timeout=300):
-    return subprocess.run([*PARSPH, *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd or ROOT, timeout=timeout)
+def parsph(*args, cwd=None):
+    return run_watched([*PARSPH, *map(str, args)], cwd=cwd or ROOT, cpu_is_progress=True)
 
 
 # ------------------------------------------------------------------------------------

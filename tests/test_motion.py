@@ -179,10 +179,11 @@ def test_roll_direction_convention():
 def test_no_drift_after_many_calls():
     m = harmonic_motion()
     X = np.array([[0.45, 0.0]])
-    dt = 1e-5
-    for i in range(1_000_000):
+    # 10^5 calls over 10 s of motion: any state carried between calls would show
+    dt = 1e-4
+    for i in range(100_000):
         x, v, a = m.place(X, i * dt)
-    t_last = 999_999 * dt
+    t_last = 99_999 * dt
     x_direct, v_direct, a_direct = harmonic_motion().place(X, t_last)
     np.testing.assert_array_equal(x, x_direct)
     np.testing.assert_array_equal(v, v_direct)

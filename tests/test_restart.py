@@ -6,15 +6,14 @@ with every scheme on, so every persistent field (psi, p_VCS, p_VEM-II) is in pla
 """
 import os
 import signal
-import subprocess
 import sys
-import time
 
 import h5py
 import numpy as np
 import pytest
+from faults import Launched, run_watched, serial_env
 from mpitools import (ALL_ON, ROOT, RUNS, assert_identical, assert_timeseries_match, mpi_env,
-                      parsph_command, run_parsph, sets)
+                      parsph_command, run_parsph)
 
 from parsph.analysis import open_run
 from parsph.config import load_case
@@ -28,16 +27,9 @@ OUTPUTS = ["output.timeseries_every=0.002", "output.fields_every=0.01",
 N_STEPS = 240
 
 
-def serial_env():
-    env = dict(os.environ, NUMBA_NUM_THREADS="1")
-    for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "PMIX_RANK"):
-        env.pop(k, None)
-    return env
-
-
-def parsph(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "parsph.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, env=serial_env())
+def parsph(*args):
+    return run_watched([sys.executable, "-m", "parsph.cli", *map(str, args)],
+                       env=serial_env(), cpu_is_progress=True)
 
 
 def assert_no_duplicate_times(out):
@@ -74,9 +66,7 @@ def test_exact_restart_one_rank(uninterrupted, tmp_path):
 
 def test_exact_restart_two_to_three_ranks(uninterrupted, tmp_path):
     out = tmp_path / "out"
-    subprocess.run(parsph_command(2, "run", DEMO, "-o", out, *sets(
-        ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])), check=True,
-        capture_output=True, timeout=300, env=mpi_env())
+    run_parsph(2, DEMO, out, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])
     with h5py.File(out / "checkpoints" / f"ckpt_{N_STEPS // 2:09d}.h5") as f:
         assert int(f.attrs["ranks"]) == 2
     run_parsph(3, DEMO, out, [f"time.max_steps={N_STEPS}"], command="restart")
@@ -88,16 +78,16 @@ def test_exact_restart_two_to_three_ranks(uninterrupted, tmp_path):
 def test_exact_restart_of_the_converged_vem_plus(tmp_path):
     # the warm start of the conjugate gradients (p_VEM-II) and the iteration count are
     # state: 2 ranks for half the steps, then 3 ranks, equal the run in one go
+    # (100 steps: each costs tens of CG iterations)
+    steps = 100
     cg = ALL_ON + ['scheme.vem_plus_solver="cg"'] + OUTPUTS
-    ref = run_parsph(1, DEMO, tmp_path / "ref", cg + [f"time.max_steps={N_STEPS}"])
+    ref = run_parsph(1, DEMO, tmp_path / "ref", cg + [f"time.max_steps={steps}"])
     out = tmp_path / "out"
-    subprocess.run(parsph_command(2, "run", DEMO, "-o", out, *sets(
-        cg + [f"time.max_steps={N_STEPS // 2}"])), check=True, capture_output=True,
-        timeout=300, env=mpi_env())
-    run_parsph(3, DEMO, out, [f"time.max_steps={N_STEPS}"], command="restart")
+    run_parsph(2, DEMO, out, cg + [f"time.max_steps={steps // 2}"])
+    run_parsph(3, DEMO, out, [f"time.max_steps={steps}"], command="restart")
     assert_identical(ref, out)
     assert_timeseries_match(ref, out)
-    assert open_run(out).vem_plus_iterations_total.values[-1] > N_STEPS
+    assert open_run(out).vem_plus_iterations_total.values[-1] > steps
 
 
 def test_collective_checkpoint_on_2_and_4_ranks(uninterrupted, tmp_path):
@@ -194,28 +184,29 @@ def test_restart_refuses_physics_changes(three_checkpoints):
     assert res.returncode == 2 and "no checkpoints" in res.stderr
 
 
-def wait_for(path, text, timeout=120):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if path.exists() and text in path.read_text():
-            return
-        time.sleep(0.2)
-    raise AssertionError(f"{text!r} did not appear in {path} within {timeout} s")
+def launch_and_signal(cmd, out, sig, seen=None):
+    """Start cmd (a run into `out`), send `sig` once `seen` is in its log (or, without
+    `seen`, as soon as the log exists), wait for the end; (exit code, stderr)."""
+    job = Launched(cmd, out.parent / f"{out.name}-job", log=out / "log.txt",
+                   env=serial_env() if cmd[0] == sys.executable else mpi_env())
+    try:
+        if seen:
+            job.wait_for_log(seen)
+        else:
+            job.wait_for_file(out / "log.txt")
+        job.send_signal(sig)
+        code = job.wait()
+    finally:
+        job.kill()
+    return code, job.stderr()
 
 
 def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
-                             str(out), "--set", "output.progress_every=0.5"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=serial_env())
-    try:
-        wait_for(out / "log.txt", "ETA")     # stepping
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    code, err = launch_and_signal([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
+                                   str(out), "--set", "output.progress_every=0.5"], out,
+                                  signal.SIGTERM, seen="ETA")     # stepping
+    assert code == 0, err
     log = (out / "log.txt").read_text()
     assert "stopped on SIGTERM" in log and "parsph restart" in log
     (step, path), = list_checkpoints(out)
@@ -234,35 +225,17 @@ def test_signal_during_set_up_stops_after_the_first_step(tmp_path):
     # the command line installs its handlers before anything heavy: a SIGUSR1 while the
     # case is being set up is kept and honoured after the first step
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
-                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=serial_env())
-    try:
-        t0 = time.monotonic()
-        while not (out / "log.txt").exists():     # written before the particles are built
-            assert time.monotonic() - t0 < 60
-            time.sleep(0.01)
-        proc.send_signal(signal.SIGUSR1)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    # the log is written before the particles are built
+    code, err = launch_and_signal([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
+                                   str(out)], out, signal.SIGUSR1)
+    assert code == 0, err
     (step, _), = list_checkpoints(out)
     assert step == 1 and "stopped on SIGUSR1" in (out / "log.txt").read_text()
 
 
 def mpirun_and_signal(out, sig):
-    proc = subprocess.Popen(parsph_command(2, "run", DEMO, "-o", out, "--set",
-                                           "output.progress_every=0.5"),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=mpi_env())
-    try:
-        wait_for(out / "log.txt", "ETA")
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    return proc.returncode, err
+    return launch_and_signal(parsph_command(2, "run", DEMO, "-o", out, "--set",
+                                            "output.progress_every=0.5"), out, sig, seen="ETA")
 
 
 def test_sigusr1_to_mpirun_checkpoints_and_exits_zero(tmp_path):
@@ -294,16 +267,9 @@ def test_sigterm_to_graceful_mpirun_exits_zero(tmp_path):
     out = tmp_path / "out"
     cmd = [str(ROOT / "scripts" / "mpirun-graceful")] + parsph_command(2, "run", DEMO, "-o",
                                                                        out)[1:]
-    proc = subprocess.Popen(cmd + ["--set", "output.progress_every=0.5"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=mpi_env())
-    try:
-        wait_for(out / "log.txt", "ETA")
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        proc.kill()
-    assert proc.returncode == 0, err
+    code, err = launch_and_signal(cmd + ["--set", "output.progress_every=0.5"], out,
+                                  signal.SIGTERM, seen="ETA")
+    assert code == 0, err
     assert "stopped on SIGUSR1" in (out / "log.txt").read_text()
     (_, path), = list_checkpoints(out)
     rows, attrs = read_checkpoint(path, SerialDomain(None))

@@ -28,6 +28,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from faults import run_watched
 
 ROOT = Path(__file__).resolve().parent.parent
 VENV_BIN = Path(sys.executable).parent
@@ -55,7 +56,8 @@ def job_env(**extra):
            if not (k.startswith("SBATCH_") or k.startswith("SLURM_")) or k == "SLURM_CONF"}
     env.update(PATH=f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}",
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1",
+               OMPI_MCA_mpi_yield_when_idle="1")     # as tests/mpitools.mpi_env
     env.update(extra)
     return env
 
@@ -66,8 +68,9 @@ def run(cmd, timeout, **kw):
                           text=True, timeout=timeout + 15, cwd=ROOT, **kw)
 
 
-def parsph(*args, timeout=120):
-    return run([sys.executable, "-m", "parsph.cli", *args], timeout, env=job_env())
+def parsph(*args):
+    return run_watched([sys.executable, "-m", "parsph.cli", *args], env=job_env(), cwd=ROOT,
+                       cpu_is_progress=True)
 
 
 @pytest.fixture(scope="module")
@@ -103,9 +106,14 @@ def read_time(out):
         return f["time"][:]
 
 
-def mpi_parsph(*args, timeout=600):
-    return run(["mpiexec", "-n", "2", sys.executable, "-m", "mpi4py", "-m", "parsph.cli",
-                *args], timeout, env=job_env())
+def mpi_parsph(*args):
+    """A 2-rank parsph command, waited on for as long as its output (and, for `run ... -o
+    OUT`, its log and time series) advance."""
+    out = Path(args[list(args).index("-o") + 1]) if "-o" in args else None
+    return run_watched(["mpiexec", "-n", "2", sys.executable, "-m", "mpi4py", "-m",
+                        "parsph.cli", *args], env=job_env(), cwd=ROOT,
+                       log=out / "log.txt" if out else None,
+                       watch=[out / "timeseries.h5"] if out else ())
 
 
 def steps_per_second(tmp_path):
