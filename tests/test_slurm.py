@@ -56,8 +56,7 @@ def job_env(**extra):
            if not (k.startswith("SBATCH_") or k.startswith("SLURM_")) or k == "SLURM_CONF"}
     env.update(PATH=f"{VENV_BIN}{os.pathsep}{env.get('PATH', '')}",
                OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1",
-               OMPI_MCA_mpi_yield_when_idle="1")     # as tests/mpitools.mpi_env
+               OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1")
     env.update(extra)
     return env
 
@@ -117,10 +116,14 @@ def mpi_parsph(*args):
 
 
 def steps_per_second(tmp_path):
-    """The 2-rank step rate of runs/demo.toml on this machine now (also warms numba's
-    cache, so no chain job spends its first seconds compiling)."""
+    """The 2-rank step rate of runs/demo.toml on this machine now, launched as the chain's
+    jobs are (srun: mpiexec binds its ranks to cores, srun here does not, and on a busy
+    machine the two rates were measured 2-10 times apart); also warms numba's cache, so
+    no chain job spends its first seconds compiling."""
     out = tmp_path / "calibrate"
-    res = mpi_parsph("run", DEMO, "-o", out, "--set", "time.max_steps=1500")
+    res = run_watched(["srun", "-n", "2", "--job-name=parsph-test-calibrate", sys.executable,
+                       "-m", "mpi4py", "-m", "parsph.cli", "run", DEMO, "-o", out, "--set",
+                       "time.max_steps=1500"], env=job_env(), cwd=ROOT, log=out / "log.txt")
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     done = next(l for l in _text(out / "log.txt").splitlines() if l.startswith("done:"))
     return float(re.search(r"\(([0-9.]+) steps/s", done).group(1))
