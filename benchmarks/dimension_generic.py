@@ -52,39 +52,20 @@ def explicit_xz(pos, vel, nb_start, nb_index, out, support2):
         out[i, 1] = az
 
 
-@njit
-def runtime_dimension(pos, vel, nb_start, nb_index, out, support2):
-    dim = pos.shape[1]
-    for i in range(pos.shape[0]):
-        acc = np.zeros(3)
-        for k in range(nb_start[i], nb_start[i + 1]):
-            j = nb_index[k]
-            r2 = 0.0
-            for d in range(dim):
-                x = pos[i, d] - pos[j, d]
-                r2 += x * x
-            if r2 > support2 or r2 < 1e-18:
-                continue
-            q = 1.0 - math.sqrt(r2)
-            f = q * q * q
-            dot = 0.0
-            for d in range(dim):
-                dot += (vel[i, d] - vel[j, d]) * (pos[i, d] - pos[j, d])
-            for d in range(dim):
-                acc[d] += f * (dot * (pos[i, d] - pos[j, d]) - (vel[i, d] - vel[j, d]))
-        for d in range(dim):
-            out[i, d] = acc[d]
+def array_accumulator(dim):
+    """The loop over components with an accumulator array; `dim` a constant captured at
+    compile time, or 0: read from pos.shape[1] at run time."""
+    size = dim or 3
 
-
-def compile_time_array(dim):
     @njit
     def pair_loop(pos, vel, nb_start, nb_index, out, support2):
+        components = dim if dim else pos.shape[1]
         for i in range(pos.shape[0]):
-            acc = np.zeros(dim)
+            acc = np.zeros(size)
             for k in range(nb_start[i], nb_start[i + 1]):
                 j = nb_index[k]
                 r2 = 0.0
-                for d in range(dim):
+                for d in range(components):
                     x = pos[i, d] - pos[j, d]
                     r2 += x * x
                 if r2 > support2 or r2 < 1e-18:
@@ -92,11 +73,11 @@ def compile_time_array(dim):
                 q = 1.0 - math.sqrt(r2)
                 f = q * q * q
                 dot = 0.0
-                for d in range(dim):
+                for d in range(components):
                     dot += (vel[i, d] - vel[j, d]) * (pos[i, d] - pos[j, d])
-                for d in range(dim):
+                for d in range(components):
                     acc[d] += f * (dot * (pos[i, d] - pos[j, d]) - (vel[i, d] - vel[j, d]))
-            for d in range(dim):
+            for d in range(components):
                 out[i, d] = acc[d]
     return pair_loop
 
@@ -157,8 +138,8 @@ def main():
     vel = rng.random((n, 2))
     nb_start = np.arange(0, (n + 1) * NEIGHBOURS, NEIGHBOURS)
     nb_index = (np.repeat(np.arange(n), NEIGHBOURS) + rng.integers(-60, 60, n * NEIGHBOURS)) % n
-    kernels = {"explicit x/z": explicit_xz, "runtime D": runtime_dimension,
-               "compile-time D, array": compile_time_array(2),
+    kernels = {"explicit x/z": explicit_xz, "runtime D": array_accumulator(0),
+               "compile-time D, array": array_accumulator(2),
                "compile-time D, scalars": compile_time_scalars(2)}
     reference = np.zeros((n, 2))
     explicit_xz(pos, vel, nb_start, nb_index, reference, 1.0)

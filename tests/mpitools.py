@@ -23,8 +23,8 @@ def mpi_env():
                OMPI_MCA_rmaps_base_oversubscribe="1", NUMBA_NUM_THREADS="1",
                # the tests oversubscribe the cores on purpose: a rank that waits must yield
                # its core, not spin (3 ranks of a conjugate-gradient run sharing one busy
-               # core: 252 s spinning, 100 s yielding, measured; not for the Slurm tests,
-               # whose 2 ranks have a core each and whose chain is timed by a 2-rank run)
+               # core: 252 s spinning, 100 s yielding, measured; not in the Slurm tests,
+               # whose 2 ranks run on 2 cores and whose chain is timed as its jobs run)
                OMPI_MCA_mpi_yield_when_idle="1")
     return env
 

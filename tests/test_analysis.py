@@ -163,33 +163,36 @@ def test_checkpoints_through_xarray_match_the_time_series(short_run):
         np.testing.assert_allclose(diag[v].values, rows[v].values, rtol=1e-12, err_msg=v)
 
 
+def analysis_script(script, *args):
+    """analysis/<script> args..., for as long as it computes (no deadline)."""
+    return run_watched([sys.executable, ROOT / "analysis" / script, *args],
+                       cpu_is_progress=True)
+
+
 def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     for script, outputs, options in (
             ("pressure.py", ["pressure.png", "pressure_peaks.md", "pressure_ringing.md",
                              "pressure_peaks_sampled.md"],
              ["--sample-every", "0.01"]),
             ("drift.py", ["drift.png", "drift.md", "drift_windows.md"], [])):
-        res = run_watched([sys.executable, str(ROOT / "analysis" / script), str(short_run),
-                              "-o", str(tmp_path), *options], cpu_is_progress=True)
+        res = analysis_script(script, short_run, "-o", tmp_path, *options)
         assert res.returncode == 0, res.stderr
         for name in outputs:
             assert (tmp_path / name).stat().st_size > 0
     for field in ("divu", "kernel_density"):
-        res = run_watched([sys.executable, str(ROOT / "analysis" / "fields.py"),
-                              str(short_run), str(short_run), "-o", str(tmp_path), "--field",
-                              field, "--times", "0.02", "0.04"], cpu_is_progress=True)
+        res = analysis_script("fields.py", short_run, short_run, "-o", tmp_path, "--field",
+                              field, "--times", "0.02", "0.04")
         assert res.returncode == 0, res.stderr
         assert (tmp_path / f"fields_{field}.png").stat().st_size > 0
-    res = run_watched([sys.executable, str(ROOT / "analysis" / "arrangement.py"),
-                          str(short_run), "-o", str(tmp_path), "--times", "0", "0.04"], cpu_is_progress=True)
+    res = analysis_script("arrangement.py", short_run, "-o", tmp_path, "--times", "0", "0.04")
     assert res.returncode == 0, res.stderr
     rows = (tmp_path / "arrangement.md").read_text().splitlines()[2:]
     # t = 0 is the initial square lattice: every inner nearest neighbour 1 dp away
     assert len(rows) == 2 and "| 0.00 |" in rows[0]
     assert [float(x) for x in rows[0].split("|")[4:7]] == [1.0, 1.0, 1.0]
     rep = tmp_path / "report"
-    res = run_watched([sys.executable, str(ROOT / "analysis" / "report.py"), str(short_run),
-                          "-o", str(rep), "--divu-times", "0.02", "--density-times", "0.04"], cpu_is_progress=True)
+    res = analysis_script("report.py", short_run, "-o", rep, "--divu-times", "0.02",
+                          "--density-times", "0.04")
     assert res.returncode == 0, res.stderr
     text = (rep / "report.md").read_text()
     for figure in ("drift.png", "pressure.png", "fields_divu.png", "fields_kernel_density.png"):
@@ -200,6 +203,5 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     assert len(sampled) == 4 + 4 and sampled[-1].startswith("| δR-SPH-VEM+-HPDC-VCS-OPS")
     table = (tmp_path / "drift.md").read_text().splitlines()
     assert len(table) == 3 and "δR-SPH-VEM+-HPDC-VCS-OPS" in table[2]
-    res = run_watched([sys.executable, str(ROOT / "analysis" / "drift.py"),
-                          str(tmp_path / "missing"), "-o", str(tmp_path)], cpu_is_progress=True)
+    res = analysis_script("drift.py", tmp_path / "missing", "-o", tmp_path)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1

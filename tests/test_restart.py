@@ -184,11 +184,10 @@ def test_restart_refuses_physics_changes(three_checkpoints):
     assert res.returncode == 2 and "no checkpoints" in res.stderr
 
 
-def launch_and_signal(cmd, out, sig, seen=None):
+def launch_and_signal(cmd, env, out, sig, seen=None):
     """Start cmd (a run into `out`), send `sig` once `seen` is in its log (or, without
     `seen`, as soon as the log exists), wait for the end; (exit code, stderr)."""
-    job = Launched(cmd, out.parent / f"{out.name}-job", log=out / "log.txt",
-                   env=serial_env() if cmd[0] == sys.executable else mpi_env())
+    job = Launched(cmd, out.parent / f"{out.name}-job", log=out / "log.txt", env=env)
     try:
         if seen:
             job.wait_for_log(seen)
@@ -204,8 +203,8 @@ def launch_and_signal(cmd, out, sig, seen=None):
 def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     out = tmp_path / "out"
     code, err = launch_and_signal([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
-                                   str(out), "--set", "output.progress_every=0.5"], out,
-                                  signal.SIGTERM, seen="ETA")     # stepping
+                                   str(out), "--set", "output.progress_every=0.5"],
+                                  serial_env(), out, signal.SIGTERM, seen="ETA")   # stepping
     assert code == 0, err
     log = (out / "log.txt").read_text()
     assert "stopped on SIGTERM" in log and "parsph restart" in log
@@ -227,7 +226,7 @@ def test_signal_during_set_up_stops_after_the_first_step(tmp_path):
     out = tmp_path / "out"
     # the log is written before the particles are built
     code, err = launch_and_signal([sys.executable, "-m", "parsph.cli", "run", str(DEMO), "-o",
-                                   str(out)], out, signal.SIGUSR1)
+                                   str(out)], serial_env(), out, signal.SIGUSR1)
     assert code == 0, err
     (step, _), = list_checkpoints(out)
     assert step == 1 and "stopped on SIGUSR1" in (out / "log.txt").read_text()
@@ -235,7 +234,8 @@ def test_signal_during_set_up_stops_after_the_first_step(tmp_path):
 
 def mpirun_and_signal(out, sig):
     return launch_and_signal(parsph_command(2, "run", DEMO, "-o", out, "--set",
-                                            "output.progress_every=0.5"), out, sig, seen="ETA")
+                                            "output.progress_every=0.5"), mpi_env(), out, sig,
+                             seen="ETA")
 
 
 def test_sigusr1_to_mpirun_checkpoints_and_exits_zero(tmp_path):
@@ -267,7 +267,7 @@ def test_sigterm_to_graceful_mpirun_exits_zero(tmp_path):
     out = tmp_path / "out"
     cmd = [str(ROOT / "scripts" / "mpirun-graceful")] + parsph_command(2, "run", DEMO, "-o",
                                                                        out)[1:]
-    code, err = launch_and_signal(cmd + ["--set", "output.progress_every=0.5"], out,
+    code, err = launch_and_signal(cmd + ["--set", "output.progress_every=0.5"], mpi_env(), out,
                                   signal.SIGTERM, seen="ETA")
     assert code == 0, err
     assert "stopped on SIGUSR1" in (out / "log.txt").read_text()
