@@ -19,8 +19,6 @@ import numba
 
 from parsph.config import load_case
 from parsph.kernels import FLUID, WALL
-from parsph.kernels.eos import tait_pressure
-from parsph.kernels.fluid import dummy_wall_pressure
 from parsph.schemes import scheme_label
 from parsph.simulation import build_solver
 
@@ -28,31 +26,27 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def pairs_in_support(s):
+    """Fluid-particle pairs the fluid interaction evaluates: fluid or wall neighbours
+    within 2h (from the neighbour list, any dimension)."""
     p = s.p
-    cs = s.domain.cell_start
-    g = s.grid
-    return _count(p.pos, p.kind, p.cell_x, p.cell_z, cs, g.ncx, g.ncz, s.support2)
+    return _count(p.pos, p.kind, *s.cells(), s.support2)
 
 
 @numba.njit(cache=True)
-def _count(pos, kind, cell_x, cell_z, cell_start, ncx, ncz, support2):
+def _count(pos, kind, nb_start, nb_index, support2):
     total = 0
     for i in range(pos.shape[0]):
         if kind[i] != FLUID:
             continue
-        cx = cell_x[i]
-        cz = cell_z[i]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            lo = cx - 1 if cx > 0 else 0
-            hi = cx + 1 if cx < ncx - 1 else ncx - 1
-            for j in range(cell_start[row * ncx + lo], cell_start[row * ncx + hi + 1]):
-                if kind[j] != FLUID and kind[j] != WALL:
-                    continue
-                dx = pos[i, 0] - pos[j, 0]
-                dz = pos[i, 1] - pos[j, 1]
-                r2 = dx * dx + dz * dz
-                if r2 <= support2 and r2 >= 1e-18:
-                    total += 1
+        for k in range(nb_start[i], nb_start[i + 1]):
+            j = nb_index[k]
+            if kind[j] != FLUID and kind[j] != WALL:
+                continue
+            r2 = 0.0
+            for c in range(pos.shape[1]):
+                r2 += (pos[i, c] - pos[j, c]) ** 2
+            if r2 <= support2 and r2 >= 1e-18:
+                total += 1
     return total
 
 
@@ -92,12 +86,10 @@ def measure(case_path, overrides, steps):
     inter_s = time.perf_counter() - t0
     # stage_interaction = Tait pressure + dummy walls + fluid interaction + dt reduction:
     # time the parts that are not the pair loop and subtract them
-    p, d, ph = s.p, s.d, case.physics
+    p = s.p
     t0 = time.perf_counter()
     for _ in range(reps):
-        tait_pressure(p.rho, ph.rho0, d.B, ph.gamma, p.press)
-        dummy_wall_pressure(p.pos, p.rho, p.press, p.kind, p.wall_acc, *s.cells(), s.inv_h,
-                            s.w_a, s.support2, s.gx, s.gz, ph.rho0, d.B, 1.0 / ph.gamma)
+        s.wall_pressure(p.rho, p.press)
         s.cfl_dt()
     other_s = time.perf_counter() - t0
     pair_rate = pairs * reps / max(inter_s - other_s, 1e-12)

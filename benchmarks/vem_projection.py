@@ -74,7 +74,6 @@ def main(argv=None):
     print("| correction | scale | fluid-only inner | fluid-only surface | fluid+walls inner "
           "| fluid+walls surface | max |dt a| [m/s] |")
     print("|---|---|---|---|---|---|---|")
-    from parsph.kernels.vcs import corrective_terms
     nb = s.cells()
     corrections = {}
     for name, pressure, corrected in (("VEM+ Morris, VEM gradient", "p_vem2", False),
@@ -83,9 +82,7 @@ def main(argv=None):
         p.vel[:] = vel0
         divergences(s)                   # p_VEM-II and p_VEM of this state
         p.p_corr[:] = getattr(p, pressure)
-        corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, s.inv_h, s.f_coef,
-                         s.support2, True, p.p_corr, corrected, False, p.p_vcs, s.dt,
-                         s.shift_cap, p.acc_vem, p.shift)
+        s.corrective_terms(True, p.p_corr, corrected, False, s.dt)
         corrections[name] = s.dt * p.acc_vem.copy()
     # the nested operator -D(G p / rho) with its own gradient (scheme.vem_plus_laplacian)
     p.vel[:] = vel0

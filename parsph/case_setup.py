@@ -5,28 +5,36 @@ import math
 
 import numpy as np
 
-from . import geometry
-from .config import Case, CaseError, Derived, resolve_path
+from . import geometry, geometry3d
+from .config import Case, CaseError, Derived, case_dim, lattice_extent, resolve_path
 from .config import derive as case_derive
 from .kernels import FLUID, WALL
-from .motion import Harmonic, RollTable, TankMotion
+from .motion import Harmonic, RollTable
 from .neighbors import CellGrid
 from .particles import ParticleSet
+from .rigid_motion import RigidMotion
+
+# (axis, table section, harmonic section) of the rotations; the 2-D roll is about y
+ROTATIONS = (("x", "rotation_x_table", "rotation_x"), ("y", "roll_table", "roll"),
+             ("z", "rotation_z_table", "rotation_z"))
+TRANSLATIONS = (("x", "sway"), ("y", "translation_y"), ("z", "heave"))
 
 
-def build_motion(case: Case) -> TankMotion:
+def build_motion(case: Case) -> RigidMotion:
     m = case.motion
-    table = None
-    if m.roll_table.file:
-        path = resolve_path(case, m.roll_table.file)
+
+    def table(key):
+        sec = getattr(m, key)
+        if not sec.file:
+            return None
+        path = resolve_path(case, sec.file)
         if not path.is_file():
-            raise CaseError(f"motion.roll_table.file: {path} not found")
+            raise CaseError(f"motion.{key}.file: {path} not found")
         try:
-            table = RollTable.from_file(path, after_end=m.roll_table.after_end,
-                                        fit_from=m.roll_table.fit_from,
-                                        derivative_step=m.roll_table.derivative_step)
+            return RollTable.from_file(path, after_end=sec.after_end, fit_from=sec.fit_from,
+                                       derivative_step=sec.derivative_step)
         except ValueError as e:
-            raise CaseError(f"motion.roll_table.file: {e}") from None
+            raise CaseError(f"motion.{key}.file: {e}") from None
 
     def harmonic(sec, scale):
         if sec.amplitude == 0:
@@ -34,25 +42,52 @@ def build_motion(case: Case) -> TankMotion:
         return Harmonic(sec.amplitude * scale, sec.period, math.radians(sec.phase),
                         sec.ramp_periods)
 
-    return TankMotion(pivot=m.pivot, roll_table=table,
-                      roll=harmonic(m.roll, math.pi / 180.0),
-                      sway=harmonic(m.sway, 1.0), heave=harmonic(m.heave, 1.0))
+    rotations = {axis: [src for src in (table(t), harmonic(getattr(m, h), math.pi / 180.0))
+                        if src is not None] for axis, t, h in ROTATIONS}
+    translations = {axis: harmonic(getattr(m, key), 1.0) for axis, key in TRANSLATIONS}
+    return RigidMotion(case_dim(case), m.pivot,
+                       {a: v for a, v in rotations.items() if v},
+                       {a: v for a, v in translations.items() if v is not None})
 
 
 def tank_geometry(case: Case):
-    """Wall particles (pos, normal) and fluid positions, tank frame."""
+    """Wall particles (pos, normal) and fluid positions, tank frame, (n, D) arrays."""
     tk, fl, dp = case.tank, case.fluid, case.particles.dp
+    extent = lattice_extent(case)
     try:
         if tk.shape == "rectangular":
             xl = case.tank.x_left
+            length, height = extent
             walls, normals = geometry.rectangular_tank_walls(
-                xl, xl + tk.length, 0.0, tk.height, dp, tk.wall_layers, tk.closed_top)
-            x_right = xl + (fl.column_width if fl.fill == "column" else tk.length)
+                xl, xl + length, 0.0, height, dp, tk.wall_layers, tk.closed_top)
+            x_right = xl + (fl.column_width if fl.fill == "column" else length)
             fluid = geometry.fill_rectangle(xl, x_right, 0.0, fl.depth, dp)
-        else:
+        elif tk.shape == "circular":
             cx, cz = tk.centre
             walls, normals = geometry.circular_tank_walls(cx, cz, tk.radius, dp, tk.wall_layers)
             fluid = geometry.fill_circle(cx, cz, tk.radius, dp, (cz - tk.radius) + fl.depth)
+        elif tk.shape == "box":
+            length, breadth, height = extent
+            lo = (tk.x_left, tk.y_front, 0.0)
+            hi = (tk.x_left + length, tk.y_front + breadth, height)
+            walls, normals = geometry3d.box_tank_walls(lo, hi, dp, tk.wall_layers,
+                                                       tk.closed_top)
+            x_right = tk.x_left + (fl.column_width if fl.fill == "column" else length)
+            fluid = geometry3d.fill_box(lo, (x_right, hi[1], fl.depth), dp)
+        else:
+            cx, cz = tk.centre
+            (breadth,) = extent
+            walls, normals = geometry3d.cylinder_tank_walls(
+                cx, cz, tk.radius, tk.y_front, tk.y_front + breadth, dp, tk.wall_layers)
+            fluid = geometry3d.fill_cylinder(cx, cz, tk.radius, tk.y_front,
+                                             tk.y_front + breadth, dp,
+                                             (cz - tk.radius) + fl.depth)
+        for i, ob in enumerate(case.obstacles):
+            pos, nrm, lo, hi = geometry3d.obstacle_box_walls(
+                ob.lo, ob.hi, dp, tk.wall_layers, floor_z=tank_bottom(case))
+            walls = np.concatenate([walls, pos])
+            normals = np.concatenate([normals, nrm])
+            fluid = geometry3d.remove_inside(fluid, lo, hi, 0.5 * dp * (1 - 1e-9))
     except ValueError as e:
         raise CaseError(f"tank: {e}") from None
     if len(fluid) == 0:
@@ -76,7 +111,7 @@ def check_case_inputs(case: Case, ranks: int = 1) -> None:
 
 def tank_bottom(case: Case) -> float:
     tk = case.tank
-    return 0.0 if tk.shape == "rectangular" else tk.centre[1] - tk.radius
+    return 0.0 if tk.shape in ("rectangular", "box") else tk.centre[1] - tk.radius
 
 
 def build_particles(case: Case, d: Derived) -> ParticleSet:
@@ -89,20 +124,27 @@ def build_particles(case: Case, d: Derived) -> ParticleSet:
     rho = np.empty(n)
     surface = tank_bottom(case) + case.fluid.depth
     if d.g_abs > 0:
-        rho[:nf] = geometry.hydrostatic_density(fluid[:, 1], surface, ph.rho0, d.g_abs, d.B,
+        rho[:nf] = geometry.hydrostatic_density(fluid[:, -1], surface, ph.rho0, d.g_abs, d.B,
                                                 ph.gamma)
     else:
         rho[:nf] = ph.rho0
     rho[nf:] = ph.rho0
-    vel = np.zeros((n, 2))
-    if case.fluid.initial_velocity == "standing_wave":
+    vel = np.zeros((n, d.dim))
+    fl = case.fluid
+    if fl.initial_velocity == "standing_wave":
         xl = case.tank.x_left
         local = fluid - np.array([xl, 0.0])
-        vel[:nf] = geometry.standing_wave_velocity(local, case.tank.length, case.fluid.depth,
-                                                   case.fluid.wave_epsilon, d.g_abs)
+        vel[:nf] = geometry.standing_wave_velocity(local, d.tank_extent[0], fl.depth,
+                                                   fl.wave_epsilon, d.g_abs)
+    elif fl.initial_velocity == "box_mode":
+        tk = case.tank
+        local = fluid - np.array([tk.x_left, tk.y_front, 0.0])
+        vel[:nf] = geometry3d.box_mode_velocity(local, d.tank_extent[0], d.tank_extent[1],
+                                                fl.depth, fl.wave_epsilon, d.g_abs,
+                                                *fl.mode)
     kind = np.full(n, WALL, dtype=np.int8)
     kind[:nf] = FLUID
-    normal_ref = np.zeros((n, 2))
+    normal_ref = np.zeros((n, d.dim))
     normal_ref[nf:] = normals
     return ParticleSet(gid=np.arange(n, dtype=np.int64), kind=kind, pos=pos, vel=vel, rho=rho,
                        mass=np.full(n, d.mass), psi=np.zeros(n), pos_ref=pos.copy(),
@@ -113,20 +155,10 @@ def build_grid(case: Case, d: Derived, pos_ref: np.ndarray, motion: TankMotion) 
     """Cell grid covering every position the tank can reach: the circle about the pivot
     through the farthest particle (any roll angle), shifted by the largest sway/heave.
     It depends on the case only, never on t_end or the rank count."""
-    m = case.motion
     margin = case.limits.domain_margin + d.cell_size
-    if motion.is_moving:
-        piv = np.asarray(m.pivot)
-        lo = pos_ref.min(axis=0)
-        hi = pos_ref.max(axis=0)
-        if motion.roll_table is not None or motion.roll is not None:
-            r = float(np.sqrt(((pos_ref - piv) ** 2).sum(axis=1)).max())
-            lo, hi = piv - r, piv + r
-        shift = np.array([abs(m.sway.amplitude), abs(m.heave.amplitude)])
-        lo, hi = lo - shift, hi + shift
-    else:
-        lo = pos_ref.min(axis=0)
-        hi = pos_ref.max(axis=0)
-    if case.tank.shape == "rectangular" and not case.tank.closed_top:
-        hi = hi + np.array([0.0, case.tank.height])   # room above an open tank for splashes
+    lo, hi = motion.swept_bounds(pos_ref)
+    if case.tank.shape in ("rectangular", "box") and not case.tank.closed_top:
+        room = np.zeros(d.dim)
+        room[-1] = d.tank_extent[-1]     # room above an open tank for splashes
+        hi = hi + room
     return CellGrid.covering(lo - margin, hi + margin, d.cell_size)

@@ -55,6 +55,8 @@ def _parser():
 
 def cmd_info(args):
     from .case_setup import build_grid, build_motion, tank_geometry
+    from .config import lattice_rounding
+    from .kernels.wendland import kernel_constants
     from .schemes import scheme_label
     from .simulation import resolved_case_toml
     case = load_case(args.case, args.set)
@@ -69,8 +71,21 @@ def cmd_info(args):
     steps = case.time.t_end / dt_est
     print(f"# scheme: {scheme_label(case)}")
     print(f"# particles: {len(fluid)} fluid + {len(walls)} wall = {n}")
-    print(f"# cell grid: {grid.ncx} x {grid.ncz} cells of {grid.cell:g} m from "
-          f"({grid.x0:g}, {grid.z0:g})")
+    print(f"# dimension: {d.dim}-D; kernel a_D = {kernel_constants(d.h, d.dim)[0]:.6g} "
+          f"1/m^{d.dim}, particle volume dp^{d.dim}, interior <div r> = {d.dim}, "
+          f"free-surface thresholds <div r>: splash < {d.posdiv_splash:g} (with under 0.4 "
+          f"N0 fluid neighbours), candidates in [{d.posdiv_candidate_low:g}, "
+          f"{d.posdiv_candidate_high:g}), neighbour cells 3^{d.dim}")
+    for key, given, used in lattice_rounding(case):
+        print(f"# {key} = {given:g} m is not a whole number of particles.dp = "
+              f"{case.particles.dp:g} m: the lattice uses {used:g} m "
+              f"({100 * (used - given) / given:+.2f} %)")
+    volume = len(fluid) * case.particles.dp ** d.dim
+    print(f"# fluid filled: depth {d.filled_depth:g} m (fluid.depth = {case.fluid.depth:g} m "
+          f"on the lattice), volume {volume:.6g} m^{d.dim}"
+          + (" (per metre of span)" if d.dim == 2 else ""))
+    print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m from "
+          f"({', '.join(f'{v:g}' for v in grid.origin)})")
     print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
           f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
     print(f"# estimated work: {steps * n:.3g} particle-steps")

@@ -74,8 +74,9 @@ class CheckpointSection:
 @dataclass(frozen=True)
 class PhysicsSection:
     rho0: float = _key(1000.0, "kg/m^3", "Reference density of the liquid.", positive=True)
-    gravity: tuple = _key((0.0, -9.81), "m/s^2", "Gravity (x, z) in the fixed world frame.",
-                          length=2)
+    gravity: tuple = _key((0.0, -9.81), "m/s^2", "Gravity in the fixed world frame: (x, z) in "
+                          "2-D, (x, y, z) in 3-D (not given: -9.81 m/s^2 along -z).",
+                          length="D")
     gamma: float = _key(7.0, "-", "Exponent of the Tait equation of state.", positive=True)
     coef_sound: float = _key(20.0, "-", "c0 = coef_sound * sqrt(|g| * H_fill) when "
                              "sound_speed is 0.", positive=True)
@@ -164,14 +165,25 @@ class SchemeSection:
 
 @dataclass(frozen=True)
 class TankSection:
-    shape: str = _key("rectangular", "-", "Tank shape.", choices=("rectangular", "circular"))
-    length: float = _key(0.9, "m", "Rectangular tank: interior length (x).", positive=True)
-    height: float = _key(0.508, "m", "Rectangular tank: interior height (z).", positive=True)
-    x_left: float = _key(float("nan"), "m", "Rectangular tank: x of the left wall surface "
-                         "(default -length/2, i.e. centred on x = 0).")
-    closed_top: bool = _key(True, "-", "Rectangular tank: lid on top.")
-    radius: float = _key(0.15, "m", "Circular tank: inner radius.", positive=True)
-    centre: tuple = _key((0.0, 0.15), "m", "Circular tank: centre (x, z).", length=2)
+    shape: str = _key("rectangular", "-", "Tank shape; it sets the dimension of the case: "
+                      "'rectangular' and 'circular' are 2-D (x-z plane), 'box' (a rectangular "
+                      "tank with a breadth) and 'cylinder' (the circular tank extruded along y "
+                      "between flat end walls) are 3-D.",
+                      choices=("rectangular", "circular", "box", "cylinder"))
+    length: float = _key(0.9, "m", "Rectangular tank and box: interior length (x), rounded "
+                         "to whole particle spacings (docs/theory.md §13).", positive=True)
+    breadth: float = _key(0.062, "m", "Box and cylinder (3-D): interior breadth (y), rounded "
+                          "to whole particle spacings.", positive=True)
+    height: float = _key(0.508, "m", "Rectangular tank and box: interior height (z), rounded "
+                         "to whole particle spacings.", positive=True)
+    x_left: float = _key(float("nan"), "m", "Rectangular tank and box: x of the left wall "
+                         "surface (default -length/2, i.e. centred on x = 0).")
+    y_front: float = _key(float("nan"), "m", "Box and cylinder: y of the front wall surface "
+                          "(default -breadth/2, i.e. centred on y = 0).")
+    closed_top: bool = _key(True, "-", "Rectangular tank and box: lid on top.")
+    radius: float = _key(0.15, "m", "Circular tank and cylinder: inner radius.", positive=True)
+    centre: tuple = _key((0.0, 0.15), "m", "Circular tank and cylinder: centre (x, z) (the "
+                         "cylinder's axis is parallel to y through it).", length=2)
     wall_layers: int = _key(4, "-", "Layers of dummy wall particles; their thickness "
                             "wall_layers*dp must be at least the kernel support 2h.", minimum=1)
 
@@ -185,9 +197,14 @@ class FluidSection:
                         "H_fill used for c0 and the hydrostatic initial density).", positive=True)
     column_width: float = _key(1.0, "m", "fill = 'column': width of the water column.",
                                positive=True)
-    initial_velocity: str = _key("rest", "-", "'rest', or 'standing_wave': the linear first "
-                                 "mode of docs/benchmarks.md §4 (rectangular tank).",
-                                 choices=("rest", "standing_wave"))
+    initial_velocity: str = _key("rest", "-", "'rest'; 'standing_wave': the linear standing "
+                                 "wave whose wavelength is the tank length (rectangular "
+                                 "tank, docs/theory.md §14); 'box_mode': the linear (m, n) "
+                                 "sloshing mode `mode` of a box tank.",
+                                 choices=("rest", "standing_wave", "box_mode"))
+    mode: tuple = _key((1.0, 0.0), "-", "initial_velocity = 'box_mode': the mode (m, n), "
+                       "wavenumbers m pi / length along x and n pi / breadth along y.",
+                       length=2)
     wave_epsilon: float = _key(0.1, "-", "initial_velocity = 'standing_wave': steepness "
                                "epsilon of the wave.", minimum=0.0)
 
@@ -217,11 +234,17 @@ class HarmonicSection:
 
 @dataclass(frozen=True)
 class MotionSection:
-    pivot: tuple = _key((0.0, 0.0), "m", "Centre of rotation in the tank frame (x, z).", length=2)
+    pivot: tuple = _key((0.0, 0.0), "m", "Centre of rotation in the tank frame: (x, z) in 2-D, "
+                        "(x, y, z) in 3-D (not given: the origin).", length="D")
     roll_table: RollTableSection = field(default_factory=RollTableSection)
     roll: HarmonicSection = field(default_factory=HarmonicSection)
     sway: HarmonicSection = field(default_factory=HarmonicSection)
     heave: HarmonicSection = field(default_factory=HarmonicSection)
+    rotation_x_table: RollTableSection = field(default_factory=RollTableSection)
+    rotation_x: HarmonicSection = field(default_factory=HarmonicSection)
+    rotation_z_table: RollTableSection = field(default_factory=RollTableSection)
+    rotation_z: HarmonicSection = field(default_factory=HarmonicSection)
+    translation_y: HarmonicSection = field(default_factory=HarmonicSection)
 
 
 @dataclass(frozen=True)
@@ -245,6 +268,8 @@ class LimitsSection:
 class ProbeSection:
     name: str = _key("probe", "-", "Name; the time series gets `pressure_<name>`.")
     x: float = _key(0.0, "m", "Tank-frame x of the pressure probe.")
+    y: float = _key(float("nan"), "m", "3-D: tank-frame y of the pressure probe (default: the "
+                    "middle of the tank's breadth).")
     z: float = _key(0.0, "m", "Tank-frame z of the pressure probe.")
 
 
@@ -253,6 +278,16 @@ class GaugeSection:
     name: str = _key("gauge", "-", "Name; the time series gets `elevation_<name>`.")
     x: float = _key(0.0, "m", "Tank-frame x of the vertical line along which the free-surface "
                     "elevation (tank-frame z) is measured.")
+    y: float = _key(float("nan"), "m", "3-D: tank-frame y of that line (default: the middle of "
+                    "the tank's breadth).")
+
+
+@dataclass(frozen=True)
+class ObstacleSection:
+    name: str = _key("obstacle", "-", "Name, for messages.")
+    lo: tuple = _key((0.0, 0.0, 0.0), "m", "Lower corner (x, y, z) of a rectangular obstacle "
+                     "of wall particles standing inside a 3-D tank (tank frame).", length=3)
+    hi: tuple = _key((0.0, 0.0, 0.0), "m", "Upper corner (x, y, z).", length=3)
 
 
 @dataclass(frozen=True)
@@ -270,10 +305,11 @@ class Case:
     limits: LimitsSection = field(default_factory=LimitsSection)
     probes: tuple = ()   # of ProbeSection, TOML [[probes]]
     gauges: tuple = ()   # of GaugeSection, TOML [[gauges]]
+    obstacles: tuple = ()   # of ObstacleSection, TOML [[obstacles]]
     source_dir: str = "."  # directory of the case file, for relative paths (not a key)
 
 
-_LISTS = {"probes": ProbeSection, "gauges": GaugeSection}
+_LISTS = {"probes": ProbeSection, "gauges": GaugeSection, "obstacles": ObstacleSection}
 
 
 # ---------------------------------------------------------------------------------------
@@ -315,6 +351,7 @@ def _coerce(path, value, f):
                             f"got {value!r}")
     elif t is tuple:
         n = md.get("length")
+        n = None if n == "D" else n      # checked against the dimension in case_from_dict
         if not isinstance(value, (list, tuple)) or (n and len(value) != n) or not all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             raise CaseError(f"{path}: expected a list of {n} numbers, got {value!r}")
@@ -373,6 +410,7 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
     if math.isnan(case.tank.x_left):   # default: centred on x = 0, written out explicitly
         case = dataclasses.replace(case, tank=dataclasses.replace(
             case.tank, x_left=-0.5 * case.tank.length))
+    case = _resolve_dimension(case, raw)
     names = [p.name for p in case.probes] + [g.name for g in case.gauges]
     if len(set(names)) != len(names):
         raise CaseError("probes/gauges: names must be unique")
@@ -381,29 +419,101 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
     return case
 
 
+def case_dim(case: Case) -> int:
+    """The dimension of the case: 3 for the 'box' and 'cylinder' tanks, 2 otherwise."""
+    return 3 if case.tank.shape in ("box", "cylinder") else 2
+
+
+MOTION_3D_ONLY = ("rotation_x_table", "rotation_x", "rotation_z_table", "rotation_z",
+                  "translation_y")
+
+
+def _resolve_dimension(case: Case, raw: dict) -> Case:
+    """Fill in the dimension-dependent defaults (gravity, pivot, the y of the tank, probes
+    and gauges) and check that vectors have D components and that 2-D cases use no 3-D
+    key."""
+    dim = case_dim(case)
+    ph, m, tk = case.physics, case.motion, case.tank
+    given = lambda section, key: key in (raw.get(section) or {})   # noqa: E731
+    if dim == 3 and not given("physics", "gravity"):
+        ph = dataclasses.replace(ph, gravity=(0.0, 0.0, -9.81))
+    if dim == 3 and not given("motion", "pivot"):
+        m = dataclasses.replace(m, pivot=(0.0, 0.0, 0.0))
+    for path, value in (("physics.gravity", ph.gravity), ("motion.pivot", m.pivot)):
+        if len(value) != dim:
+            raise CaseError(f"{path}: expected {dim} numbers for a {dim}-D case "
+                            f"(tank.shape = {tk.shape!r}), got {list(value)}")
+    if dim == 2:
+        for key in MOTION_3D_ONLY:
+            sec = getattr(m, key)
+            if getattr(sec, "file", "") or getattr(sec, "amplitude", 0.0):
+                raise CaseError(f"motion.{key}: a 3-D motion, but tank.shape = {tk.shape!r} "
+                                f"is 2-D (use 'box' or 'cylinder')")
+        for name in ("probes", "gauges"):
+            for i, item in enumerate(getattr(case, name)):
+                if not (math.isnan(item.y) or item.y == 0.0):
+                    raise CaseError(f"{name}[{i}].y: a 2-D case lies in the plane y = 0 "
+                                    f"(tank.shape = {tk.shape!r}), got y = {item.y:g}")
+    if math.isnan(tk.y_front):
+        tk = dataclasses.replace(tk, y_front=-0.5 * tk.breadth)
+    middle = 0.0 if dim == 2 else tk.y_front + 0.5 * tk.breadth
+    case = dataclasses.replace(case, **{
+        name: tuple(dataclasses.replace(item, y=middle) if math.isnan(item.y) else item
+                    for item in getattr(case, name)) for name in ("probes", "gauges")})
+    if dim == 2 and case.obstacles:
+        raise CaseError("obstacles: obstacles need a 3-D tank (tank.shape 'box' or "
+                        "'cylinder')")
+    for i, ob in enumerate(case.obstacles):
+        if not all(h > l for l, h in zip(ob.lo, ob.hi)):
+            raise CaseError(f"obstacles[{i}] ({ob.name}): hi must exceed lo in x, y and z, "
+                            f"got lo = {list(ob.lo)}, hi = {list(ob.hi)}")
+    if case.fluid.initial_velocity == "box_mode" and tk.shape != "box":
+        raise CaseError("fluid.initial_velocity: 'box_mode' needs tank.shape = 'box'")
+    for key in ("file",):
+        for tname in ("rotation_x_table", "rotation_z_table"):
+            table = getattr(m, tname)
+            if table.file and not Path(table.file).is_absolute():
+                m = dataclasses.replace(m, **{tname: dataclasses.replace(
+                    table, file=str((Path(case.source_dir) / table.file).resolve()))})
+    return dataclasses.replace(case, physics=ph, motion=m, tank=tk)
+
+
 def _check_inside_tank(case: Case) -> None:
     """Probes and gauges must lie in the tank (walls included): one outside would record
     NaN for the whole run."""
     tk = case.tank
     tol = 1e-9 * max(tk.length, tk.height, tk.radius)
+    ext = lattice_extent(case)
+    box = tk.shape in ("rectangular", "box")
+    three = case_dim(case) == 3
+    y_lo, y_hi = (tk.y_front, tk.y_front + ext[1 if box else 0]) if three else (0.0, 0.0)
+    y_text = f"y in [{y_lo:g}, {y_hi:g}] m, " if three else ""
+    if box:
+        x_lo, x_hi = tk.x_left, tk.x_left + ext[0]
+    else:
+        x_lo, x_hi = tk.centre[0] - tk.radius, tk.centre[0] + tk.radius
     for i, pr in enumerate(case.probes):
-        if tk.shape == "rectangular":
-            inside = (tk.x_left - tol <= pr.x <= tk.x_left + tk.length + tol
-                      and -tol <= pr.z <= tk.height + tol)
-            where = (f"the tank is x in [{tk.x_left:g}, {tk.x_left + tk.length:g}] m, "
-                     f"z in [0, {tk.height:g}] m")
+        y = pr.y if three else 0.0
+        in_y = y_lo - tol <= y <= y_hi + tol
+        if box:
+            inside = (x_lo - tol <= pr.x <= x_hi + tol and -tol <= pr.z <= ext[-1] + tol
+                      and in_y)
+            where = f"the tank is x in [{x_lo:g}, {x_hi:g}] m, {y_text}z in [0, {ext[-1]:g}] m"
         else:
-            inside = math.hypot(pr.x - tk.centre[0], pr.z - tk.centre[1]) <= tk.radius + tol
-            where = f"the tank is the circle of radius {tk.radius:g} m about {tk.centre}"
+            inside = (math.hypot(pr.x - tk.centre[0], pr.z - tk.centre[1]) <= tk.radius + tol
+                      and in_y)
+            where = (f"the tank is the circle of radius {tk.radius:g} m about {tk.centre}"
+                     + (f", {y_text[:-2]}" if three else ""))
         if not inside:
-            raise CaseError(f"probes[{i}] ({pr.name}): ({pr.x:g}, {pr.z:g}) m is outside "
+            point = f"({pr.x:g}, {pr.y:g}, {pr.z:g})" if three else f"({pr.x:g}, {pr.z:g})"
+            raise CaseError(f"probes[{i}] ({pr.name}): {point} m is outside "
                             f"the tank ({where})")
     for i, g in enumerate(case.gauges):
-        lo, hi = ((tk.x_left, tk.x_left + tk.length) if tk.shape == "rectangular" else
-                  (tk.centre[0] - tk.radius, tk.centre[0] + tk.radius))
-        if not lo - tol <= g.x <= hi + tol:
-            raise CaseError(f"gauges[{i}] ({g.name}): x = {g.x:g} m is outside the tank "
-                            f"(x in [{lo:g}, {hi:g}] m)")
+        y = g.y if three else 0.0
+        if not (x_lo - tol <= g.x <= x_hi + tol and y_lo - tol <= y <= y_hi + tol):
+            at = f"(x, y) = ({g.x:g}, {g.y:g}) m" if three else f"x = {g.x:g} m"
+            raise CaseError(f"gauges[{i}] ({g.name}): {at} is outside the tank "
+                            f"(x in [{x_lo:g}, {x_hi:g}] m{', ' + y_text[:-2] if three else ''})")
 
 
 class BareWord(str):
@@ -487,12 +597,25 @@ def _listify(d):
 # Derived constants: the one place
 # ---------------------------------------------------------------------------------------
 
+# Free-surface detection thresholds on the position divergence <div r> (= D inside the
+# fluid; docs/theory.md §8.2): (splash below, candidate from, candidate up to). 2-D: the
+# reference code's values, whose candidate range starts at the splash threshold (a particle
+# below it with many neighbours counts as inner). 3-D: the DualSPHysics 3-D values 1.8 (with
+# the neighbour-count ratio 0.4) and 2.75, every particle below 2.75 taking the scan test.
+POSDIV_THRESHOLDS = {2: (0.4, 0.4, 1.75), 3: (1.8, 0.0, 2.75)}
+
+# Tank dimensions are rounded to whole particle spacings; a rounding larger than this
+# (relative) is reported as a warning.
+ROUNDING_WARNING = 0.01
+
+
 @dataclass(frozen=True)
 class Derived:
+    dim: int                 # dimension of the case, 2 (x-z) or 3 (x-y-z)
     h: float                 # smoothing length [m]
     support: float           # kernel support radius 2h [m]
     cell_size: float         # neighbour cell size 2h(1 + skin/2) [m]
-    mass: float              # particle mass rho0 dp^2 (2-D, per metre of span) [kg/m]
+    mass: float              # particle mass rho0 dp^D [kg] (2-D: per metre of span, kg/m)
     g_abs: float             # |g| [m/s^2]
     fill_depth: float        # H_fill [m]
     c0: float                # numerical speed of sound [m/s]
@@ -507,6 +630,12 @@ class Derived:
     rho_min: float           # [kg/m^3]
     rho_max: float           # [kg/m^3]
     wall_acceleration: bool  # dummy-wall pressure includes -a_wall
+    shift_cap: float         # largest VCS/OPS shift of one step, h/20 [m]
+    posdiv_splash: float     # <div r> below which a sparse particle is splash [-]
+    posdiv_candidate_low: float    # free-surface candidates: <div r> in [low, high) [-]
+    posdiv_candidate_high: float
+    tank_extent: tuple       # tank interior (length[, breadth], height) on the lattice [m]
+    filled_depth: float      # depth of the fluid lattice, whole rows of dp below fluid.depth [m]
 
 
 def derive(case: Case) -> Derived:
@@ -515,19 +644,18 @@ def derive(case: Case) -> Derived:
     support = 2.0 * h
     g_abs = math.hypot(*ph.gravity)
     fill_depth = case.fluid.depth
-    if tk.shape == "rectangular":
-        if fill_depth > tk.height:
+    dim = case_dim(case)
+    extent = lattice_extent(case)
+    if tk.shape in ("rectangular", "box"):
+        if fill_depth > extent[-1] * (1 + 1e-9):
             raise CaseError(f"fluid.depth = {fill_depth} m is above the tank height "
-                            f"tank.height = {tk.height} m")
-        for key in ("length", "height"):
-            ratio = getattr(tk, key) / p.dp
-            if abs(ratio - round(ratio)) > 1e-6 * ratio:
-                raise CaseError(f"tank.{key} = {getattr(tk, key)} m is not a whole number of "
-                                f"particles.dp = {p.dp} m ({ratio:.4f}); the wall lattice "
-                                f"would leave a hole at the corner")
-        if case.fluid.fill == "column" and case.fluid.column_width > tk.length:
+                            f"tank.height = {extent[-1]:g} m")
+        if case.fluid.fill == "column" and case.fluid.column_width > extent[0] * (1 + 1e-9):
             raise CaseError(f"fluid.column_width = {case.fluid.column_width} m is wider than "
-                            f"tank.length = {tk.length} m")
+                            f"tank.length = {extent[0]:g} m")
+        if tk.shape == "box" and case.fluid.initial_velocity == "standing_wave":
+            raise CaseError("fluid.initial_velocity: 'standing_wave' needs tank.shape = "
+                            "'rectangular' (a box takes 'box_mode')")
     else:
         if fill_depth > 2 * tk.radius:
             raise CaseError(f"fluid.depth = {fill_depth} m exceeds the tank diameter "
@@ -562,15 +690,58 @@ def derive(case: Case) -> Derived:
                             "fluid-and-wall one ('all')")
     moving = motion_is_moving(case)
     wa = case.scheme.wall_acceleration
+    splash, low, high = POSDIV_THRESHOLDS[dim]
     return Derived(
-        h=h, support=support, cell_size=support + case.scheme.skin * h,
-        mass=ph.rho0 * p.dp ** 2, g_abs=g_abs, fill_depth=fill_depth, c0=c0, B=B,
+        dim=dim, h=h, support=support, cell_size=support + case.scheme.skin * h,
+        mass=ph.rho0 * p.dp ** dim, g_abs=g_abs, fill_depth=fill_depth, c0=c0, B=B,
         eta2=(0.1 * h) ** 2, ddt_coef=case.scheme.delta * support * c0,
-        ddt_gz=ph.rho0 * abs(ph.gravity[1]) / B, hpdc_rate=math.pi * c0 / support,
+        ddt_gz=ph.rho0 * abs(ph.gravity[-1]) / B, hpdc_rate=math.pi * c0 / support,
         dt_sound=case.time.cfl * h / c0, dt_min=case.time.dt_min_coef * h / c0,
         move_limit=0.9 * support, rho_min=lim.rho_min_ratio * ph.rho0,
         rho_max=lim.rho_max_ratio * ph.rho0,
-        wall_acceleration=(wa == "on") or (wa == "auto" and moving))
+        wall_acceleration=(wa == "on") or (wa == "auto" and moving),
+        shift_cap=h / 20.0, posdiv_splash=splash, posdiv_candidate_low=low,
+        posdiv_candidate_high=high, tank_extent=extent,
+        filled_depth=whole_rows(fill_depth, p.dp) * p.dp)
+
+
+def whole_rows(length, dp):
+    """Lattice rows (i + 1/2) dp strictly below `length` (the fill rule of parsph.geometry)."""
+    return max(math.ceil(length / dp - 0.5 - 1e-9), 0)
+
+
+def lattice_extent(case: Case) -> tuple:
+    """The interior (length[, breadth], height) of a rectangular tank or box as the wall
+    lattice builds it: each dimension rounded to a whole number of particle spacings (at
+    least one), so that the walls meet at the edges and corners without a hole. For round
+    tanks the breadth (cylinder) alone is rounded; () for the 2-D circle."""
+    tk, dp = case.tank, case.particles.dp
+
+    def rounded(value):
+        used = max(1, round(value / dp)) * dp
+        return value if abs(used - value) <= 1e-9 * value else used
+
+    if tk.shape == "rectangular":
+        return (rounded(tk.length), rounded(tk.height))
+    if tk.shape == "box":
+        return (rounded(tk.length), rounded(tk.breadth), rounded(tk.height))
+    if tk.shape == "cylinder":
+        return (rounded(tk.breadth),)
+    return ()
+
+
+def lattice_rounding(case: Case):
+    """[(key, given, used)] of the tank dimensions the lattice rounds (relative change
+    above 1e-9), for `parsph info` and the warning at the start of a run."""
+    tk = case.tank
+    keys = {"rectangular": ("length", "height"), "box": ("length", "breadth", "height"),
+            "cylinder": ("breadth",)}.get(tk.shape, ())
+    out = []
+    for key, used in zip(keys, lattice_extent(case)):
+        given = getattr(tk, key)
+        if abs(used - given) > 1e-9 * given:
+            out.append((f"tank.{key}", given, used))
+    return out
 
 
 def motion_is_moving(case: Case) -> bool:
@@ -643,15 +814,28 @@ def case_reference_markdown() -> str:
                "particles": "Resolution.", "scheme": "The numerical scheme (δR-SPH).",
                "tank": "Tank geometry, in the tank frame (x right, z up, bottom at z = 0).",
                "fluid": "Initial liquid.",
-               "motion": "Prescribed tank motion: x = R(θ)(X − pivot) + pivot + (sway, heave); "
-                         "θ = table roll + harmonic roll.",
+               "motion": "Prescribed rigid tank motion: x = R(t)(X − pivot) + pivot + s(t), "
+                         "R = R_z R_y R_x (the rotation about x applied first); the angle "
+                         "about y is the roll (table + harmonic; positive raises the +x "
+                         "end, as in 2-D), s = (sway, translation_y, heave). 2-D cases "
+                         "take the roll, sway and heave only.",
                "motion.roll_table": "Roll angle from a table (linear interpolation).",
                "motion.roll": "Harmonic roll (amplitude in degrees).",
                "motion.sway": "Harmonic horizontal displacement (amplitude in m).",
                "motion.heave": "Harmonic vertical displacement (amplitude in m).",
                "limits": "Particle removal and the lost-particle stop.",
                "probes": "Array of tables `[[probes]]`: pressure probes fixed to the tank.",
-               "gauges": "Array of tables `[[gauges]]`: free-surface gauges fixed to the tank."}
+               "gauges": "Array of tables `[[gauges]]`: free-surface gauges fixed to the tank.",
+               "obstacles": "Array of tables `[[obstacles]]` (3-D): rectangular obstacles "
+                            "of wall particles, fixed to the tank; one standing on the "
+                            "bottom (lo z = 0 in a box) has no wall particles under it.",
+               "motion.rotation_x_table": "3-D: angle about x from a table (right-handed).",
+               "motion.rotation_x": "3-D: harmonic rotation about x (amplitude in degrees, "
+                                    "right-handed).",
+               "motion.rotation_z_table": "3-D: angle about z from a table (right-handed).",
+               "motion.rotation_z": "3-D: harmonic rotation about z (amplitude in degrees, "
+                                    "right-handed).",
+               "motion.translation_y": "3-D: harmonic displacement along y (amplitude in m)."}
         if title in doc:
             out.extend([doc[title], ""])
         out.append("| key | default | unit | meaning |")

@@ -9,16 +9,19 @@ from __future__ import annotations
 import numpy as np
 
 from .case_setup import tank_bottom
-from .kernels import FLUID
-from .kernels.eos import tait_pressure
-from .kernels.fluid import dummy_wall_pressure
-from .kernels.probes import shepard_at_points
+from .config import case_dim
+from .kernels import FLUID, FREE_SURFACE, INNER, SURFACE_VICINITY, WALL_VICINITY
 
 SHEPARD_MIN = 0.5   # probes/gauges are valid where sum_j V_j W >= 0.5 (docs/theory.md §11)
 
 BASE_VARIABLES = ["step", "dt", "n_fluid", "n_lost", "n_dt_min", "mass", "volume",
                   "kernel_density_mean", "potential_energy", "kinetic_energy", "divu_rms",
                   "divu_rms_inner", "divu_rms_surface", "cog_x", "cog_z"]
+VARIABLES_3D = ["cog_y"]
+# the load of the liquid on the tank walls (world frame; moments about the pivot, which
+# moves with the tank's translation): kernels.fluid.wall_load
+LOAD_VARIABLES = {2: ["force_x", "force_z", "moment_y"],
+                  3: ["force_x", "force_y", "force_z", "moment_x", "moment_y", "moment_z"]}
 
 
 # the converged VEM+ solve (scheme.vem_plus_solver = "cg"): iterations of the last step,
@@ -32,7 +35,9 @@ def converged_vem_plus(case):
 
 
 def timeseries_variables(case):
-    return (BASE_VARIABLES + (SOLVER_VARIABLES if converged_vem_plus(case) else [])
+    dim = case_dim(case)
+    return (BASE_VARIABLES + (VARIABLES_3D if dim == 3 else []) + LOAD_VARIABLES[dim]
+            + (SOLVER_VARIABLES if converged_vem_plus(case) else [])
             + [f"pressure_{p.name}" for p in case.probes]
             + [f"elevation_{g.name}" for g in case.gauges])
 
@@ -41,10 +46,13 @@ class Diagnostics:
     def __init__(self, solver):
         self.s = solver
         case = solver.case
-        self.probe_points = np.array([[p.x, p.z] for p in case.probes]).reshape(-1, 2)
+        self.dim = solver.dim
+        self.probe_points = np.array([[p.x, p.y, p.z] if self.dim == 3 else [p.x, p.z]
+                                      for p in case.probes]).reshape(-1, self.dim)
         tk = case.tank
         z_lo = tank_bottom(case)
-        z_hi = z_lo + (tk.height if tk.shape == "rectangular" else 2 * tk.radius)
+        z_hi = z_lo + (solver.d.tank_extent[-1] if tk.shape in ("rectangular", "box")
+                       else 2 * tk.radius)
         dz = 0.25 * case.particles.dp
         self.gauge_z = np.arange(z_lo, z_hi + 0.5 * dz, dz)
         self.press = None
@@ -53,12 +61,9 @@ class Diagnostics:
         """Pressure of the current state: Tait for the fluid, the dummy-wall BC for walls
         (computed into scratch arrays; the particle state is left untouched)."""
         s = self.s
-        p, ph, d = s.p, s.case.physics, s.d
-        press = np.empty(p.n)
-        rho = p.rho.copy()
-        tait_pressure(rho, ph.rho0, d.B, ph.gamma, press)
-        dummy_wall_pressure(p.pos, rho, press, p.kind, p.wall_acc, *s.cells(), s.inv_h,
-                            s.w_a, s.support2, s.gx, s.gz, ph.rho0, d.B, 1.0 / ph.gamma)
+        press = np.empty(s.p.n)
+        rho = s.p.rho.copy()
+        s.wall_pressure(rho, press)
         s.domain.refresh_arrays(press, rho)   # halo walls lack neighbours beyond the halo
         return press, rho
 
@@ -81,10 +86,9 @@ class Diagnostics:
         if len(pick):
             part_sums = np.zeros(len(pick))
             part_vals = np.zeros(len(pick))
-            shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.pos, rho, s.p.mass,
-                              s.p.kind, values, include_walls, g.x0, g.z0, 1.0 / g.cell,
-                              s.domain.cell_start, g.ncx, g.ncz, s.inv_h, s.w_a, s.support2,
-                              part_vals, part_sums)
+            s.k.shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.pos, rho, s.p.mass,
+                                  s.p.kind, values, include_walls, g.origin3, 1.0 / g.cell,
+                                  g.shape3, s.domain.cell_start, s.kc, part_vals, part_sums)
             sums[pick] = part_sums
             vals[pick] = part_vals
         return s.domain.from_owners(sums, mine), s.domain.from_owners(vals, mine)
@@ -105,17 +109,18 @@ class Diagnostics:
             X = s.motion.to_tank_frame(X, s.time)
         cat = p.cat[own][f]
         divu = p.divu[own][f]
-        inner = cat == 3
-        surf = (cat == 1) | (cat == 2) | (cat == 4)
+        inner = cat == INNER
+        surf = (cat == FREE_SURFACE) | (cat == SURFACE_VICINITY) | (cat == WALL_VICINITY)
         z_ref = tank_bottom(case)
         n_fluid, n_inner, n_surf = (int(c) for c in dom.allsum(np.array(
             [f.sum(), inner.sum(), surf.sum()], dtype=np.int64)))
         div2 = divu * divu
         (mass, volume, ks_sum, e_pot, e_kin, div2_all, div2_inner, div2_surf, mx,
-         mz) = dom.exact_sums([
+         mz, my) = dom.exact_sums([
              m, m / rho, p.kernel_sum[own][f][inner] / s.rhoref,
-             m * s.d.g_abs * (X[:, 1] - z_ref), 0.5 * (m * (vel * vel).sum(axis=1)),
-             div2, div2[inner], div2[surf], m * X[:, 0], m * X[:, 1]])
+             m * s.d.g_abs * (X[:, -1] - z_ref), 0.5 * (m * (vel * vel).sum(axis=1)),
+             div2, div2[inner], div2[surf], m * X[:, 0], m * X[:, -1],
+             m * X[:, 1] if self.dim == 3 else m[:0]])
 
         def rms(total, count):
             return float(np.sqrt(total / count)) if count else np.nan
@@ -131,21 +136,45 @@ class Diagnostics:
             "cog_x": mx / mass if mass else np.nan,
             "cog_z": mz / mass if mass else np.nan,
         }
+        if self.dim == 3:
+            out["cog_y"] = my / mass if mass else np.nan
         if converged_vem_plus(case):
             out.update(vem_plus_iterations=s.ppe_iterations,
                        vem_plus_iterations_total=s.ppe_iterations_total,
                        vem_plus_residual=s.ppe_residual)
         press, rho_all = self.current_pressure()
         self.press = press
+        out.update(self.wall_loads(press, rho_all))
         if len(self.probe_points):
             sums, vals = self.shepard(self.probe_points, press, rho_all, True)
             for probe, sm, v in zip(case.probes, sums, vals):
                 out[f"pressure_{probe.name}"] = v / sm if sm >= SHEPARD_MIN else np.nan
         for gauge in case.gauges:
-            pts = np.column_stack([np.full(len(self.gauge_z), gauge.x), self.gauge_z])
+            line = [np.full(len(self.gauge_z), gauge.x), self.gauge_z]
+            if self.dim == 3:
+                line.insert(1, np.full(len(self.gauge_z), gauge.y))
+            pts = np.column_stack(line)
             sums, _ = self.shepard(pts, np.zeros(p.n), rho_all, False)
             out[f"elevation_{gauge.name}"] = surface_elevation(self.gauge_z, sums)
         return out
+
+    def wall_loads(self, press, rho):
+        """Force and moment of the liquid on the tank walls (exact sums over the owned
+        fluid particles of kernels.fluid.wall_load)."""
+        s = self.s
+        p, dom = s.p, s.domain
+        pivot = np.asarray(s.case.motion.pivot, dtype=np.float64).reshape(1, -1)
+        if s.motion.is_moving:
+            pivot = s.motion.place(pivot, s.time)[0]
+        force = np.zeros((p.n, self.dim))
+        moment = np.zeros((p.n, 1 if self.dim == 2 else 3))
+        s.k.wall_load(p.pos, p.vel, rho, press, p.mass, p.kind, p.cat, p.normal, *s.cells(),
+                      s.kc, np.ascontiguousarray(pivot), force, moment)
+        own = dom.owned(p)
+        f = p.kind[own] == FLUID
+        totals = dom.exact_sums([force[own][f][:, c] for c in range(self.dim)]
+                                + [moment[own][f][:, c] for c in range(moment.shape[1])])
+        return dict(zip(LOAD_VARIABLES[self.dim], (float(v) for v in totals)))
 
     def fields(self):
         """Particle fields of the current state for OUT/fields/: every rank's owned

@@ -18,21 +18,32 @@ import math
 import numpy as np
 
 from .config import Case, Derived
-from .kernels import FLUID, WALL
+from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
+from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
-from .kernels.fluid import dummy_wall_pressure, fluid_interaction
-from .kernels.integration import corrector_update, predictor_update
-from .kernels.surface import surface_pass_a, surface_pass_b, surface_pass_c
-from .kernels.ppe import ppe_coefficients, ppe_vicinity, pressure_sweep
-from .kernels.shifting import ops_shift
-from .kernels.vcs import corrective_terms
+from .kernels.record import KernelConstants
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 from .ppe_solve import (conjugate_gradients, inverse_diagonal, laplacian_product,
                         nested_operator)
 
-LOST_REASONS = {1: "density out of range", 2: "moved too far in one step",
-                3: "left the domain", 4: "non-finite state"}
+
+def kernel_record(case: Case, d: Derived) -> KernelConstants:
+    """The constants the kernels read, from the case and its derived constants."""
+    h = d.h
+    w_a, f_coef, _ = kernel_constants(h, d.dim)
+    g = case.physics.gravity
+    gx, gy, gz = (g[0], 0.0, g[1]) if d.dim == 2 else g
+    return KernelConstants(
+        h=h, inv_h=1.0 / h, w_a=w_a, f_coef=f_coef, support=d.support,
+        support2=d.support ** 2, eta2=d.eta2, dp=case.particles.dp, mass_fluid=d.mass,
+        w_dp=wendland_w(case.particles.dp, 1.0 / h, w_a), c0=d.c0, rho0=case.physics.rho0,
+        B=d.B, inv_gamma=1.0 / case.physics.gamma, series=root_series(case.physics.gamma),
+        gx=gx, gy=gy, gz=gz, beta0=case.scheme.beta0, ddt_coef=d.ddt_coef, ddt_gz=d.ddt_gz,
+        alpha=case.physics.alpha, nu=case.physics.nu, hpdc_rate=d.hpdc_rate,
+        shift_cap=d.shift_cap, posdiv_splash=d.posdiv_splash,
+        posdiv_candidate_low=d.posdiv_candidate_low,
+        posdiv_candidate_high=d.posdiv_candidate_high)
 
 
 class RunStopped(RuntimeError):
@@ -49,19 +60,17 @@ class Solver:
         self.n_lost = int(n_lost)
         self.n_dt_min = 0
         self.lost_log = []
-        h = derived.h
-        self.inv_h = 1.0 / h
-        self.w_a, self.f_coef, self.w0 = kernel_constants(h)
-        self.support2 = derived.support ** 2
-        self.series = root_series(case.physics.gamma)
-        self.gx, self.gz = case.physics.gravity
+        self.dim = derived.dim
+        self.k = kernel_set(self.dim)
+        self.kc = kernel_record(case, derived)
+        self.inv_h, self.w_a, self.f_coef = self.kc.inv_h, self.kc.w_a, self.kc.f_coef
+        self.support2 = self.kc.support2
         sch = case.scheme
         self.hpdc = sch.hpdc
         self.divergence = sch.divergence
         self.vcs = sch.vcs
         self.ops = sch.shifting == "ops"
         self.want_ops_dt = self.ops
-        self.shift_cap = derived.h / 20.0
         diagonal = sch.vem_plus_diagonal
         if diagonal == "auto":
             diagonal = "none" if sch.vem_plus_solver == "cg" else "wc"
@@ -72,10 +81,8 @@ class Solver:
         self.ppe_iterations = 0          # of the last converged VEM+ solve
         self.ppe_iterations_total = 0    # since t = 0 (checkpointed)
         self.ppe_residual = 0.0
-        self.w_dp = wendland_w(case.particles.dp, self.inv_h, self.w_a)
         self.n0 = 0
-        lo, hi = (self.grid.x0, self.grid.z0), self.grid.upper
-        self.box = (lo[0], lo[1], hi[0], hi[1])
+        self.box = (np.array(self.grid.origin), np.array(self.grid.upper))
         self.n_sorts = 0
         self.place_walls(self.time)
         self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
@@ -123,20 +130,18 @@ class Solver:
     def preinteraction(self, include_walls=False):
         """L matrix, normals, categories and the start-of-step diagnostics (§8, §11);
         with include_walls also the kernel sum and divergence of the wall particles."""
-        p, d = self.p, self.d
-        surface_pass_a(p.pos, p.vel, p.rho, p.mass, p.kind, *self.cells(), self.inv_h,
-                       self.w_a, self.f_coef, self.support2, d.mass, include_walls, p.corr, p.conc,
-                       p.posdiv, p.n_fluid_nb, p.wall_dist, p.kernel_sum, p.divu)
+        p, k = self.p, self.k
+        k.surface_pass_a(p.pos, p.vel, p.rho, p.mass, p.kind, *self.cells(), self.kc,
+                         include_walls, p.corr, p.conc, p.posdiv, p.n_fluid_nb, p.wall_dist,
+                         p.kernel_sum, p.divu)
         self.domain.refresh(p, "conc")
         fluid = p.kind[self.domain.owned(p)] == FLUID
         local_n0 = int(p.n_fluid_nb[self.domain.owned(p)][fluid].max()) if fluid.any() else 0
         self.n0 = self.domain.allmax(local_n0)
-        surface_pass_b(p.pos, p.rho, p.mass, p.kind, p.conc, p.corr, p.posdiv, p.n_fluid_nb,
-                       float(self.n0), *self.cells(), d.h, self.inv_h, self.f_coef,
-                       self.support2, p.normal, p.cat)
+        k.surface_pass_b(p.pos, p.rho, p.mass, p.kind, p.conc, p.corr, p.posdiv,
+                         p.n_fluid_nb, float(self.n0), *self.cells(), self.kc, p.normal, p.cat)
         self.domain.refresh(p, "cat", "normal")
-        surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), d.support,
-                       self.case.particles.dp, p.cat_tmp)
+        k.surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), self.kc, p.cat_tmp)
         p.cat[:] = p.cat_tmp
         self.domain.refresh(p, "cat")
 
@@ -150,15 +155,14 @@ class Solver:
         vem2 = self.divergence == "vem+"
         converged = vem2 and sc.vem_plus_solver == "cg"
         warm_start = p.p_vem2.copy() if converged else None
-        pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.inv_h, self.w_a,
-                       self.f_coef, self.support2, d.c0, dt, ph.rho0, self.rhoref,
-                       p.kernel_sum, self.vcs, vem2 and not converged,
-                       self.vem2_source_all, sc.vem_plus_wall_vicinity == "solve",
-                       self.vem2_diagonal, p.divu, p.p_vcs, p.p_vem2, p.divu_fluid,
-                       p.p_vem, p.ppe_new, p.ppe_new2)
+        self.k.pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.kc, dt,
+                              self.rhoref, p.kernel_sum, self.vcs, vem2 and not converged,
+                              self.vem2_source_all, sc.vem_plus_wall_vicinity == "solve",
+                              self.vem2_diagonal, p.divu, p.p_vcs, p.p_vem2, p.divu_fluid,
+                              p.p_vem, p.ppe_new, p.ppe_new2)
         self.domain.refresh(p, "ppe_new", "ppe_new2")
-        ppe_vicinity(p.pos, p.kind, p.cat, *nb, d.support, p.ppe_new, p.ppe_new2, p.p_vcs,
-                     p.p_vem2)
+        self.k.ppe_vicinity(p.pos, p.kind, p.cat, *nb, self.kc, p.ppe_new, p.ppe_new2,
+                            p.p_vcs, p.p_vem2)
         if converged:
             p.p_vem2[:] = warm_start
             self.solve_vem_plus(dt)
@@ -172,12 +176,18 @@ class Solver:
         else:
             p.p_corr[:] = p.p_vem
         self.domain.refresh(p, "p_corr", "p_vcs", "p_vem2")
-        corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *nb, self.inv_h,
-                         self.f_coef, self.support2, self.divergence != "none", p.p_corr,
-                         vem2 and sc.vem_plus_gradient == "corrected",
-                         self.vcs, p.p_vcs, dt, self.shift_cap, p.acc_vem, p.shift)
+        self.corrective_terms(self.divergence != "none", p.p_corr,
+                              vem2 and sc.vem_plus_gradient == "corrected", self.vcs, dt)
         if self.nested:
             p.acc_vem += p.acc_vem2
+
+    def corrective_terms(self, with_vem, p_corr, corrected_gradient, with_vcs, dt):
+        """acc_vem of the corrective pressure p_corr and the VCS shift of p_vcs
+        (kernels.vcs), into p.acc_vem and p.shift."""
+        p = self.p
+        self.k.corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *self.cells(),
+                                self.kc, with_vem, p_corr, corrected_gradient, with_vcs,
+                                p.p_vcs, dt, p.acc_vem, p.shift)
 
     def solve_vem_plus(self, dt):
         """p_VEM-II from the paper's eq. 4 solved to vem_plus_tol by conjugate gradients
@@ -189,18 +199,17 @@ class Solver:
         nb_start, nb_index = self.cells()
         coef = np.empty(len(nb_index))
         diag = np.empty(p.n)
-        ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, self.inv_h,
-                         self.f_coef, self.support2, coef, diag)
-        dirichlet = (p.cat == 0) | (p.cat == 1)
+        self.k.ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, self.kc,
+                                coef, diag)
+        dirichlet = (p.cat == SPLASH) | (p.cat == FREE_SURFACE)
         if sc.vem_plus_wall_vicinity == "dirichlet":
-            dirichlet |= p.cat == 4
+            dirichlet |= p.cat == WALL_VICINITY
         unknown = (p.kind == FLUID) & ~dirichlet
         d_extra = self.vem2_diagonal / (self.case.physics.rho0 * d.c0 * d.c0 * dt * dt)
         if self.nested:
             volume = p.mass / p.rho
-            product, gradient = nested_operator(
-                self.domain, p, nb_start, nb_index, (self.inv_h, self.f_coef, self.support2),
-                unknown, d_extra)
+            product, gradient = nested_operator(self.domain, p, nb_start, nb_index, self.k,
+                                                self.kc, unknown, d_extra)
             b = np.where(unknown, -volume * p.divu / dt, 0.0)
             preconditioner = inverse_diagonal(volume * (diag + d_extra), unknown)
         else:
@@ -229,18 +238,21 @@ class Solver:
     def stage_interaction(self):
         """Pressures, dummy-wall BC and the fluid interaction at the current stage; returns
         the CFL time step of §10.1 for this stage."""
-        p, d, ph = self.p, self.d, self.case.physics
-        tait_pressure(p.rho, ph.rho0, d.B, ph.gamma, p.press)
-        dummy_wall_pressure(p.pos, p.rho, p.press, p.kind, p.wall_acc, *self.cells(),
-                            self.inv_h, self.w_a, self.support2, self.gx, self.gz, ph.rho0,
-                            d.B, 1.0 / ph.gamma)
+        p = self.p
+        self.wall_pressure(p.rho, p.press)
         self.domain.refresh(p, "press", "rho")
-        fluid_interaction(p.pos, p.vel, p.rho, p.press, p.mass, p.psi, p.kind, p.cat, p.normal,
-                          *self.cells(), d.h, self.inv_h, self.f_coef, self.support2, d.eta2,
-                          d.c0, ph.rho0, d.B, self.series, self.gx, self.gz,
-                          self.case.scheme.beta0, d.ddt_coef, d.ddt_gz, ph.alpha, ph.nu,
-                          self.hpdc, d.hpdc_rate, self.want_ops_dt, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
+        self.k.fluid_interaction(p.pos, p.vel, p.rho, p.press, p.mass, p.psi, p.kind, p.cat,
+                                 p.normal, *self.cells(), self.kc, self.hpdc,
+                                 self.want_ops_dt, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
         return self.cfl_dt()
+
+    def wall_pressure(self, rho, press):
+        """Tait pressure of the fluid and the dummy-wall pressure and density of the walls
+        (kernels.fluid), written into rho and press (arrays laid out like the particles)."""
+        p, ph = self.p, self.case.physics
+        tait_pressure(rho, ph.rho0, self.d.B, ph.gamma, press)
+        self.k.dummy_wall_pressure(p.pos, rho, press, p.kind, p.wall_acc, *self.cells(),
+                                   self.kc)
 
     def cfl_dt(self):
         p, d = self.p, self.d
@@ -282,8 +294,8 @@ class Solver:
         p.rho_n[:] = p.rho
         p.psi_n[:] = p.psi
         dt_p = self.stage_interaction()
-        predictor_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
-                         p.psi_n, p.acc, p.drho, p.dpsi, self.gx, self.gz, dt)
+        self.k.predictor_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n,
+                                p.rho_n, p.psi_n, p.acc, p.drho, p.dpsi, self.kc, dt)
         self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
         if self.moved_past_skin():
@@ -292,18 +304,14 @@ class Solver:
         if not self.vcs:
             p.shift[:] = 0.0
         if self.ops:
-            ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, p.ops_dt, *self.cells(),
-                      d.h, self.inv_h, self.w_a, self.f_coef, self.support2, self.w_dp, dt,
-                      self.shift_cap, p.shift_ops)
+            self.ops_shift(p.ops_dt, dt)
             p.shift += p.shift_ops
         lost_reason = np.zeros(p.n, dtype=np.int8)
-        lo_x, lo_z, hi_x, hi_z = self.box
         vem_cap = self.case.scheme.vem_threshold if self.divergence != "none" else -1.0
-        corrector_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n, p.rho_n,
-                         p.psi_n, p.acc, p.acc_vem, vem_cap, p.drho, p.dpsi, p.shift,
-                         self.gx, self.gz, dt,
-                         d.rho_min, d.rho_max, d.move_limit, lo_x, lo_z, hi_x, hi_z,
-                         lost_reason)
+        self.k.corrector_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n,
+                                p.rho_n, p.psi_n, p.acc, p.acc_vem, vem_cap, p.drho, p.dpsi,
+                                p.shift, self.kc, dt, d.rho_min, d.rho_max, d.move_limit,
+                                *self.box, lost_reason)
         w = p.kind == WALL
         np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
         self.time = t0 + dt
@@ -316,6 +324,13 @@ class Solver:
             self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
+
+    def ops_shift(self, ops_dt, dt):
+        """The OPS shift (kernels.shifting) with the per-particle time scales ops_dt, into
+        p.shift_ops."""
+        p = self.p
+        self.k.ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, ops_dt,
+                         *self.cells(), self.kc, dt, p.shift_ops)
 
     def account_lost(self, lost_reason):
         own = self.domain.owned(self.p)

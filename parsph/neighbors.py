@@ -1,61 +1,104 @@
-"""Global cell grid and the (cell, global id) ordering of particles.
+"""Global cell grid and the (cell, global id) ordering of particles, in 2-D and 3-D.
 
 The grid's origin and cell size are fixed by the case (not by a rank), and particles are
 ordered by (global cell index, global id); so every particle meets its neighbours in the
-same order whatever the decomposition (docs/design.md property 2). Cells are numbered row by
-row (c = cz * ncx + cx), so the three cells of a row of the 3x3 neighbourhood are one
-contiguous range of the sorted arrays.
+same order whatever the decomposition (docs/design.md property 2). Cells are numbered with
+x fastest: c = row * ncx + cx, row = cz * ncy + cy (ncy = 1, cy = 0 in 2-D). The three cells
+cx-1 .. cx+1 of a row are one contiguous range of the sorted arrays, and a particle's
+neighbourhood is 3 such rows in 2-D, 9 in 3-D.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numba
 import numpy as np
 
+from .kernels.space import load, separation
+
 GID_BITS = 40   # sort key = cell << 40 | gid: up to 1e12 particles, 8e6 cells
 
 
 @dataclass(frozen=True)
 class CellGrid:
-    x0: float
-    z0: float
-    cell: float
-    ncx: int
-    ncz: int
+    origin: tuple       # lower corner, (x0, z0) or (x0, y0, z0) [m]
+    cell: float         # cell size [m]
+    counts: tuple       # cells along each axis, (ncx, ncz) or (ncx, ncy, ncz)
 
     @classmethod
     def covering(cls, lo, hi, cell):
-        ncx = max(1, int(math.ceil((hi[0] - lo[0]) / cell)))
-        ncz = max(1, int(math.ceil((hi[1] - lo[1]) / cell)))
-        return cls(float(lo[0]), float(lo[1]), float(cell), ncx, ncz)
+        counts = tuple(max(1, int(math.ceil((h - l) / cell))) for l, h in zip(lo, hi))
+        return cls(tuple(float(v) for v in lo), float(cell), counts)
+
+    @property
+    def dim(self):
+        return len(self.counts)
+
+    @property
+    def x0(self):
+        return self.origin[0]
+
+    @property
+    def z0(self):
+        return self.origin[-1]
+
+    @property
+    def ncx(self):
+        return self.counts[0]
+
+    @property
+    def ncy(self):
+        return self.counts[1] if self.dim == 3 else 1
+
+    @property
+    def ncz(self):
+        return self.counts[-1]
+
+    @property
+    def shape3(self):
+        """(ncx, ncy, ncz) with ncy = 1 in 2-D: the form the kernels take."""
+        return np.array([self.ncx, self.ncy, self.ncz], dtype=np.int64)
+
+    @property
+    def origin3(self):
+        """(x0, y0, z0) with y0 = 0 in 2-D."""
+        y0 = self.origin[1] if self.dim == 3 else 0.0
+        return np.array([self.x0, y0, self.z0])
 
     @property
     def n_cells(self):
-        return self.ncx * self.ncz
+        return self.ncx * self.ncy * self.ncz
 
     @property
     def upper(self):
-        return (self.x0 + self.ncx * self.cell, self.z0 + self.ncz * self.cell)
+        return tuple(o + n * self.cell for o, n in zip(self.origin, self.counts))
 
     def inside(self, pos):
         """Boolean mask of positions strictly inside the grid."""
-        ux, uz = self.upper
-        return ((pos[:, 0] > self.x0) & (pos[:, 0] < ux) &
-                (pos[:, 1] > self.z0) & (pos[:, 1] < uz))
+        mask = np.ones(len(pos), dtype=bool)
+        for d, (lo, hi) in enumerate(zip(self.origin, self.upper)):
+            mask &= (pos[:, d] > lo) & (pos[:, d] < hi)
+        return mask
 
     def cell_coords(self, pos):
-        cx = np.floor((pos[:, 0] - self.x0) / self.cell).astype(np.int64)
-        cz = np.floor((pos[:, 1] - self.z0) / self.cell).astype(np.int64)
-        np.clip(cx, 0, self.ncx - 1, out=cx)
-        np.clip(cz, 0, self.ncz - 1, out=cz)
-        return cx, cz
+        """Integer cell coordinates per axis (clipped to the grid), one array per axis."""
+        out = []
+        for d, (o, n) in enumerate(zip(self.origin, self.counts)):
+            c = np.floor((pos[:, d] - o) / self.cell).astype(np.int64)
+            np.clip(c, 0, n - 1, out=c)
+            out.append(c)
+        return out
+
+    def cell_index(self, pos):
+        coords = self.cell_coords(pos)
+        row = coords[-1] * self.ncy + (coords[1] if self.dim == 3 else 0)
+        return row * self.ncx + coords[0]
 
     def sort_order(self, pos, gid):
         """Permutation that orders particles by (cell, gid), and the sorted cell indices."""
-        cx, cz = self.cell_coords(pos)
-        cell = cz * self.ncx + cx
+        cell = self.cell_index(pos)
         order = np.argsort((cell << GID_BITS) | gid, kind="stable")
         return order, cell[order]
 
@@ -65,34 +108,68 @@ class CellGrid:
 
 
 @numba.njit(cache=True, inline="always")
-def row_range(cell_start, ncx, cx, cz_row):
-    """Index range of the cells (cx-1 .. cx+1, cz_row) in the sorted arrays."""
+def row_range(cell_start, ncx, cx, row):
+    """Index range of the cells (cx-1 .. cx+1) of `row` in the sorted arrays."""
     lo = cx - 1 if cx > 0 else 0
     hi = cx + 1 if cx < ncx - 1 else ncx - 1
-    base = cz_row * ncx
+    base = row * ncx
     return cell_start[base + lo], cell_start[base + hi + 1]
 
 
-@numba.njit(parallel=True, cache=True)
-def _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius2, cap, counts, rows):
-    """rows[i, :counts[i]] = neighbours of i within sqrt(radius2), in (cell, gid) order;
-    counts[i] > cap means row i overflowed (the caller retries with a larger cap)."""
-    for i in numba.prange(pos.shape[0]):
-        xi = pos[i, 0]
-        zi = pos[i, 1]
-        c = 0
-        cx = cell_x[i]
-        cz = cell_z[i]
-        for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-            j0, j1 = row_range(cell_start, ncx, cx, row)
-            for j in range(j0, j1):
-                dx = xi - pos[j, 0]
-                dz = zi - pos[j, 1]
-                if dx * dx + dz * dz <= radius2 and j != i:
-                    if c < cap:
-                        rows[i, c] = j
-                    c += 1
-        counts[i] = c
+@numba.njit(cache=True, inline="always")
+def neighbour_rows(row, shape, dim):
+    """The rows around `row` (its own included) in ascending order, as a 9-tuple padded
+    with -1 (2-D: 3 rows)."""
+    ncy = shape[1]
+    ncz = shape[2]
+    cy = row % ncy
+    cz = row // ncy
+    r = [-1, -1, -1, -1, -1, -1, -1, -1, -1]
+    n = 0
+    for z in range(max(cz - 1, 0), min(cz + 2, ncz)):
+        for y in range(max(cy - 1, 0), min(cy + 2, ncy)):
+            r[n] = z * ncy + y
+            n += 1
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def cell_of(px, py, pz, origin, inv_cell, shape, dim):
+    """(inside the grid, cx, row) of the point (px, py, pz)."""
+    cx = int(math.floor((px - origin[0]) * inv_cell))
+    cz = int(math.floor((pz - origin[2]) * inv_cell))
+    cy = int(math.floor((py - origin[1]) * inv_cell)) if dim == 3 else 0
+    inside = 0 <= cx < shape[0] and 0 <= cy < shape[1] and 0 <= cz < shape[2]
+    return inside, cx, cz * shape[1] + cy
+
+
+@functools.cache
+def _scanner(dim):
+    @numba.njit(parallel=True, cache=True)
+    def scan_neighbours(pos, cell_x, cell_row, cell_start, shape, radius2, cap, counts,
+                        rows):
+        """rows[i, :counts[i]] = neighbours of i within sqrt(radius2), in (cell, gid)
+        order; counts[i] > cap means row i overflowed (the caller retries with a larger
+        cap)."""
+        ncx = shape[0]
+        ncy = shape[1]
+        ncz = shape[2]
+        for i in numba.prange(pos.shape[0]):
+            xi, yi, zi = load(pos, i, dim)
+            c = 0
+            cx = cell_x[i]
+            cy = cell_row[i] % ncy
+            cz = cell_row[i] // ncy
+            for rz in range(max(cz - 1, 0), min(cz + 2, ncz)):
+                for ry in range(max(cy - 1, 0), min(cy + 2, ncy)):
+                    j0, j1 = row_range(cell_start, ncx, cx, rz * ncy + ry)
+                    for j in range(j0, j1):
+                        if separation(pos, xi, yi, zi, j, dim)[3] <= radius2 and j != i:
+                            if c < cap:
+                                rows[i, c] = j
+                            c += 1
+            counts[i] = c
+    return scan_neighbours
 
 
 @numba.njit(parallel=True, cache=True)
@@ -107,19 +184,20 @@ class NeighbourListBuilder:
     """Verlet list in CSR form: the neighbours of i within `radius` (2h + skin) are
     index[start[i]:start[i+1]], in (cell, gid) order. Built once per sort and used by every
     pass of the step; valid while no particle has moved more than skin/2 since the sort.
-    One scan of the 3x3 cells fills fixed-width rows; the width adapts to the largest
+    One scan of the 3^D cells fills fixed-width rows; the width adapts to the largest
     neighbour count seen, so an overflow (a rescan) is rare."""
 
     def __init__(self, cap=64):
         self.cap = cap
 
-    def build(self, pos, cell_x, cell_z, cell_start, ncx, ncz, radius):
+    def build(self, pos, cell_x, cell_row, cell_start, shape, radius):
         n = pos.shape[0]
         counts = np.empty(n, dtype=np.int64)
+        scan = _scanner(pos.shape[1])
         while True:
             rows = np.empty((n, self.cap), dtype=np.int32)
-            _scan_neighbours(pos, cell_x, cell_z, cell_start, ncx, ncz, radius * radius,
-                             self.cap, counts, rows)
+            scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, self.cap,
+                 counts, rows)
             most = int(counts.max()) if n else 0
             if most <= self.cap:
                 break
@@ -132,16 +210,16 @@ class NeighbourListBuilder:
 
 
 def index_sorted(grid, builder, particles, sorted_cell, from_sorted_positions=False):
-    """After particles were put in (cell, gid) order: their cell coordinates, the positions
-    the sort was made from (pos_sorted: the current positions, or, when
+    """After particles were put in (cell, gid) order: their cell column and row, the
+    positions the sort was made from (pos_sorted: the current positions, or, when
     `from_sorted_positions`, the stored ones of an earlier sort being rebuilt), the cell
     ranges and the neighbour list built from those positions."""
     particles.arrays["cell_x"] = sorted_cell % grid.ncx
-    particles.arrays["cell_z"] = sorted_cell // grid.ncx
+    particles.arrays["cell_row"] = sorted_cell // grid.ncx
     if not from_sorted_positions:
         particles.pos_sorted[:] = particles.pos
     cell_start = grid.cell_start(sorted_cell)
     nb_start, nb_index = builder.build(particles.pos_sorted, particles.cell_x,
-                                       particles.cell_z, cell_start, grid.ncx, grid.ncz,
+                                       particles.cell_row, cell_start, grid.shape3,
                                        grid.cell)
     return cell_start, nb_start, nb_index

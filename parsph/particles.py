@@ -9,20 +9,20 @@ from __future__ import annotations
 
 import numpy as np
 
-# name: (dtype, trailing shape)
+# name: (dtype, trailing shape); "D" stands for the dimension (2 or 3), "DD" for D*D
 STATE_FIELDS = {
     "gid": (np.int64, ()),
     "kind": (np.int8, ()),          # kernels.FLUID / WALL / LOST
-    "pos": (np.float64, (2,)),      # world frame [m]
-    "vel": (np.float64, (2,)),      # [m/s]
+    "pos": (np.float64, ("D",)),      # world frame [m]
+    "vel": (np.float64, ("D",)),      # [m/s]
     "rho": (np.float64, ()),        # [kg/m^3]
-    "mass": (np.float64, ()),       # [kg/m]
+    "mass": (np.float64, ()),       # [kg] (2-D: kg/m)
     "psi": (np.float64, ()),        # HPDC divergence-cleaning scalar [m^2/s^2]
-    "pos_ref": (np.float64, (2,)),  # tank-frame reference position (walls: x_w(0))
-    "normal_ref": (np.float64, (2,)),  # tank-frame wall normal into the liquid (walls)
+    "pos_ref": (np.float64, ("D",)),  # tank-frame reference position (walls: x_w(0))
+    "normal_ref": (np.float64, ("D",)),  # tank-frame wall normal into the liquid (walls)
     "p_vcs": (np.float64, ()),      # VCS pressure, persistent Jacobi iterate [Pa]
     "p_vem2": (np.float64, ()),     # VEM+ secondary pressure p_VEM-II, persistent [Pa]
-    "pos_sorted": (np.float64, (2,)),  # positions at the last sort: the neighbour list and
+    "pos_sorted": (np.float64, ("D",)),  # positions at the last sort: the neighbour list and
                                        # the particle order were built from them [m]
 }
 
@@ -31,43 +31,52 @@ BETWEEN_STEPS = frozenset(STATE_FIELDS) | {"normal", "wall_acc"}
 
 WORK_FIELDS = {
     "press": (np.float64, ()),
-    "normal": (np.float64, (2,)),   # walls: rotated normal_ref; fluid: -grad C / |grad C|
-    "wall_acc": (np.float64, (2,)),
+    "normal": (np.float64, ("D",)),   # walls: rotated normal_ref; fluid: -grad C / |grad C|
+    "wall_acc": (np.float64, ("D",)),
     "cat": (np.int8, ()),
     "cat_tmp": (np.int8, ()),
-    "corr": (np.float64, (4,)),
+    "corr": (np.float64, ("DD",)),   # L = M^-1, row-major
     "conc": (np.float64, ()),
     "posdiv": (np.float64, ()),
     "n_fluid_nb": (np.int64, ()),
     "wall_dist": (np.float64, ()),
     "kernel_sum": (np.float64, ()),
     "divu": (np.float64, ()),
-    "acc": (np.float64, (2,)),
+    "acc": (np.float64, ("D",)),
     "drho": (np.float64, ()),
     "dpsi": (np.float64, ()),
     "viscdt": (np.float64, ()),
     "ops_dt": (np.float64, ()),
     "cell_x": (np.int64, ()),
-    "cell_z": (np.int64, ()),
-    "pos_n": (np.float64, (2,)),       # state at t^n, for the corrector
-    "vel_n": (np.float64, (2,)),
+    "cell_row": (np.int64, ()),     # cz * ncy + cy (parsph.neighbors)
+    "pos_n": (np.float64, ("D",)),       # state at t^n, for the corrector
+    "vel_n": (np.float64, ("D",)),
     "rho_n": (np.float64, ()),
     "psi_n": (np.float64, ()),
     "divu_fluid": (np.float64, ()),    # <div u> over fluid neighbours (VEM)
     "p_vem": (np.float64, ()),         # p_VEM-I [Pa]
     "p_corr": (np.float64, ()),        # pressure whose acceleration is a_VEM [Pa]
-    "acc_vem": (np.float64, (2,)),     # a_VEM of the corrective pressure p_corr
-    "acc_vem2": (np.float64, (2,)),    # a_II = -G p_VEM-II / rho of the nested VEM+ [m/s^2]
+    "acc_vem": (np.float64, ("D",)),     # a_VEM of the corrective pressure p_corr
+    "acc_vem2": (np.float64, ("D",)),    # a_II = -G p_VEM-II / rho of the nested VEM+ [m/s^2]
     "ppe_new": (np.float64, ()),       # new p_VCS before the vicinity condition
     "ppe_new2": (np.float64, ()),      # new p_VEM-II before the vicinity condition
-    "shift": (np.float64, (2,)),       # dr_VCS + dr_OPS of the corrector [m]
-    "shift_ops": (np.float64, (2,)),
+    "shift": (np.float64, ("D",)),       # dr_VCS + dr_OPS of the corrector [m]
+    "shift_ops": (np.float64, ("D",)),
 }
 
 
+def field_shape(shape, dim):
+    return tuple(dim if s == "D" else dim * dim if s == "DD" else s for s in shape)
+
+
 class ParticleSet:
+    """The dimension D is that of the positions given (pos of shape (n, D))."""
+
     def __init__(self, **state):
         n = len(state["gid"])
+        dim = int(np.shape(state["pos"])[1])
+        if dim not in (2, 3):
+            raise ValueError(f"particle positions have {dim} components: 2 or 3")
         for name in ("p_vcs", "p_vem2"):
             state.setdefault(name, np.zeros(n))
         state.setdefault("pos_sorted", np.array(state["pos"], dtype=np.float64))
@@ -75,14 +84,16 @@ class ParticleSet:
         if missing:
             raise ValueError(f"missing particle fields: {sorted(missing)}")
         n = len(state["gid"])
+        self.__dict__["dim"] = dim
         self.arrays = {}
         for name, (dtype, shape) in STATE_FIELDS.items():
+            shape = field_shape(shape, dim)
             a = np.ascontiguousarray(state[name], dtype=dtype)
             if a.shape != (n,) + shape:
                 raise ValueError(f"particle field {name}: shape {a.shape}, expected {(n,) + shape}")
             self.arrays[name] = a
         for name, (dtype, shape) in WORK_FIELDS.items():
-            self.arrays[name] = np.zeros((n,) + shape, dtype=dtype)
+            self.arrays[name] = np.zeros((n,) + field_shape(shape, dim), dtype=dtype)
 
     def __getattr__(self, name):
         try:

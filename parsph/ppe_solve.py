@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels.ppe import nested_gradient, nested_product, ppe_matvec
+from .kernels.ppe import ppe_matvec
 
 
 @dataclass
@@ -85,23 +85,23 @@ def laplacian_product(domain, nb_start, nb_index, coef, diag, d, unknown):
     return product
 
 
-def nested_operator(domain, particles, nb_start, nb_index, kernel, unknown, d):
+def nested_operator(domain, particles, nb_start, nb_index, kernels, kc, unknown, d):
     """v -> V (K + d) v with K v = -D(G v / rho), the nested operator of
-    kernels.ppe.nested_gradient / nested_product, and the function v -> G v / rho;
-    `kernel` = (inv_h, f_coef, support2)."""
+    kernels.ppe nested_gradient / nested_product (`kernels`: the kernel set of the
+    dimension, `kc` its constants), and the function v -> G v / rho."""
     p = particles
-    g = np.zeros((p.n, 2))
+    g = np.zeros((p.n, p.dim))
     volume = p.mass / p.rho
 
     def gradient(v, out):
         domain.refresh_arrays(v)
-        nested_gradient(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, *kernel, v, out)
+        kernels.nested_gradient(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, kc, v, out)
 
     def product(v, out):
         gradient(v, g)
         domain.refresh_arrays(g)
-        nested_product(p.pos, p.rho, p.mass, p.kind, unknown, nb_start, nb_index, *kernel,
-                       g, out)
+        kernels.nested_product(p.pos, p.rho, p.mass, p.kind, unknown, nb_start, nb_index, kc,
+                               g, out)
         if d:
             out += d * volume * v
     return product, gradient

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from . import __version__
 from .case_setup import build_grid, build_motion, build_particles, check_case_inputs
-from .config import Case, CaseError, case_to_dict, derive, to_toml
+from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
+                     lattice_rounding, to_toml)
 from .diagnostics import Diagnostics, timeseries_variables
 from .integrator import RunStopped, Solver
 from .io.checkpoint import (CHECKPOINT_DIR, checkpoint_header, checkpoint_name, list_checkpoints,
@@ -32,7 +33,8 @@ from .schemes import scheme_label
 def resolved_case_toml(case: Case) -> str:
     d = derive(case)
     doc = case_to_dict(case)
-    doc["derived"] = {k: (float(v) if not isinstance(v, bool) else v)
+    doc["derived"] = {k: (v if isinstance(v, (bool, int)) else
+                          [float(x) for x in v] if isinstance(v, tuple) else float(v))
                       for k, v in d.__dict__.items()}
     doc["derived"]["label"] = scheme_label(case)
     doc["derived"]["code_version"] = __version__
@@ -141,6 +143,11 @@ def build_solver(case: Case, domain=None, checkpoint=None):
         return Solver(case, d, particles, motion, domain)
     rows, a = checkpoint
     del particles
+    stored = int(a.get("dim", 2))
+    if stored != d.dim or (len(rows["pos"]) and rows["pos"].shape[1] != d.dim):
+        raise StateFileError(f"the checkpoint holds a {stored}-D state but the case is "
+                             f"{d.dim}-D (tank.shape = {case.tank.shape!r}); the dimension "
+                             f"cannot change on restart")
     domain.start_distributed()
     s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"], step=a["step"],
                dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"], resumed=True)
@@ -194,6 +201,12 @@ class Run:
                  f"h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
                  f"dt = {s.dt:.3e} s, rhoref = {s.rhoref:.6f}; set-up "
                  f"{wallclock.perf_counter() - t0:.1f} s")
+        for key, given, used in lattice_rounding(case):
+            change = (used - given) / given
+            level = "warning" if abs(change) > ROUNDING_WARNING else "note"
+            self.log(f"{level}: {key} = {given:g} m is not a whole number of particles.dp = "
+                     f"{case.particles.dp:g} m; the lattice uses {used:g} m "
+                     f"({100 * change:+.2f} %)")
         per_rank = s.domain.allgather(int((s.p.kind[own] == FLUID).sum()))
         if s.domain.size > 1:
             self.log(f"fluid particles per rank at t = {s.time:g} s: "
@@ -304,7 +317,7 @@ class Run:
         return s.domain.gather(s.p.state()), {
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
-            "label": self.label, "code_version": __version__,
+            "dim": s.dim, "label": self.label, "code_version": __version__,
             "case_toml": resolved_case_toml(self.case), "ranks": s.domain.size,
             "n_migrated": s.domain.n_migrated, "n_rebalances": s.domain.n_rebalances}
 
@@ -313,7 +326,7 @@ class Run:
         return {
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
-            "ppe_iterations_total": s.ppe_iterations_total,
+            "ppe_iterations_total": s.ppe_iterations_total, "dim": s.dim,
             "label": self.label, "code_version": __version__, "ranks": s.domain.size,
             "case_toml": to_toml(case_to_dict(self.case)),
             "motion": {"prescribed": "positions, velocities and accelerations of the walls "

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from parsph.config import (CaseError, case_from_dict, case_reference_markdown, derive,
+from parsph.config import (CaseError, case_from_dict, read_case_raw, case_reference_markdown, derive,
                            load_case)
 from parsph.simulation import resolved_case_toml
 
@@ -51,7 +51,8 @@ def test_resolved_case_round_trips():
     ("particles.dp=\"abc\"", "particles.dp"),
     ("particles.dp=-0.01", "particles.dp"),
     ("tank.wall_layers=2", "tank.wall_layers"),
-    ("tank.length=0.901", "tank.length"),
+    ("physics.gravity=[0.0, 0.0, -9.81]", "physics.gravity"),       # 3 numbers in 2-D
+    ("motion.rotation_x.amplitude=1.0", "motion.rotation_x"),         # a 3-D motion in 2-D
     ("scheme.wall_acceleration=\"sometimes\"", "scheme.wall_acceleration"),
     ("fluid.depth=0.6", "fluid.depth"),
     ("nonsense.key=1", "nonsense"),
@@ -61,6 +62,27 @@ def test_bad_keys_are_named(override, key):
         load_case(RUNS / "spheric10.toml", [override])
     assert str(err.value).startswith(key) or key in str(err.value)
     assert "\n" not in str(err.value)
+
+
+def test_a_2d_probe_off_the_plane_is_named():
+    raw = read_case_raw(RUNS / "spheric10.toml")
+    raw["probes"] = [{"name": "p", "x": 0.0, "y": 0.01, "z": 0.1}]
+    with pytest.raises(CaseError, match=r"^probes\[0\]\.y: a 2-D case lies in the plane"):
+        case_from_dict(raw, str(RUNS))
+
+
+def test_tank_dimensions_are_rounded_to_the_lattice_and_reported():
+    # any dp runs: a dimension that is not a whole number of dp is rounded to the nearest
+    # whole number of spacings (the walls then meet without a hole) and reported
+    from parsph.config import lattice_rounding
+    case = load_case(RUNS / "spheric10.toml", ["tank.length=0.901"])   # dp = 4 mm
+    assert derive(case).tank_extent == (0.9, 0.508)
+    assert lattice_rounding(case) == [("tank.length", 0.901, 0.9)]
+    case = load_case(RUNS / "spheric10.toml", ["particles.dp=0.006"])
+    length, height = derive(case).tank_extent
+    assert length == pytest.approx(150 * 0.006) and height == pytest.approx(85 * 0.006)
+    assert [k for k, _, _ in lattice_rounding(case)] == ["tank.height"]   # 0.508 -> 0.51
+    assert lattice_rounding(load_case(RUNS / "spheric10.toml")) == []
 
 
 def test_every_case_file_loads():

@@ -131,11 +131,8 @@ def vacuum_block():
 
 
 def _vcs_shift(s):
-    from parsph.kernels.vcs import corrective_terms
     p = s.p
-    corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *s.cells(), s.inv_h,
-                     s.f_coef, s.support2, False, p.p_corr, False, True, p.p_vcs, s.dt,
-                     s.shift_cap, p.acc_vem, p.shift)
+    s.corrective_terms(False, p.p_corr, False, True, s.dt)
     return p.shift.copy()
 
 
@@ -153,7 +150,7 @@ def test_vcs_shift_of_linear_pressure_is_exact(vacuum_block):
     shift = _vcs_shift(s)
     live = (p.kind == FLUID) & (p.cat != 0)
     expect = -(s.dt ** 2 / p.rho[live])[:, None] * g
-    assert np.abs(expect).max() < 0.2 * s.shift_cap       # below the cap
+    assert np.abs(expect).max() < 0.2 * s.kc.shift_cap       # below the cap
     err = np.abs(shift[live] - expect).max() / np.abs(expect).max()
     print(f"VCS shift, linear p: max rel error {err:.2e} over {live.sum()} particles")
     assert err < 1e-9
@@ -180,7 +177,7 @@ def test_vcs_shift_is_capped_keeping_direction(vacuum_block):
     p.p_vcs[:] = p.pos @ g
     shift = _vcs_shift(s)
     live = (p.kind == FLUID) & (p.cat != 0)
-    assert s.shift_cap == pytest.approx(s.d.h / 20.0, rel=1e-14)
+    assert s.kc.shift_cap == pytest.approx(s.d.h / 20.0, rel=1e-14)
     norm = np.hypot(shift[live, 0], shift[live, 1])
     np.testing.assert_allclose(norm, s.d.h / 20.0, rtol=1e-9)
     unit = -g / np.linalg.norm(g)
@@ -428,12 +425,9 @@ def test_vem_divergence_and_pressure_of_linear_field(linear_flow):
 
 
 def _vem_acc(s, P, corrected=False):
-    from parsph.kernels.vcs import corrective_terms
     p = s.p
     p.p_corr[:] = P
-    corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *s.cells(), s.inv_h,
-                     s.f_coef, s.support2, True, p.p_corr, corrected, False, p.p_vcs, s.dt,
-                     s.shift_cap, p.acc_vem, p.shift)
+    s.corrective_terms(True, p.p_corr, corrected, False, s.dt)
     return p.acc_vem.copy()
 
 
@@ -493,7 +487,9 @@ def test_vem_plus_corrected_gradient_is_exact_for_linear_pressure(linear_flow):
 def test_vem_clip_in_corrector_update():
     # §5.3: |a_VEM| is capped at vem_threshold * |a| (a without gravity) keeping its
     # direction, left alone below the cap; threshold 0 = no cap; < 0 = VEM off.
-    from parsph.kernels.integration import corrector_update
+    from parsph.integrator import kernel_record
+    from parsph.kernels.catalogue import kernel_set
+    corrector_update = kernel_set(2).corrector_update
     n = 5
     kind = np.zeros(n, np.int8)
     pos_n = np.column_stack([np.linspace(0.1, 0.5, n), np.full(n, 0.2)])
@@ -502,14 +498,17 @@ def test_vem_clip_in_corrector_update():
     psi_n = np.zeros(n)
     acc = np.tile([3.0, 4.0], (n, 1))                       # |a| = 5
     acc_vem = np.array([[1.0, 0.0], [0.1, -0.1], [0.0, 0.0], [0.6, -0.8], [7.0, 1.0]])
-    dt, gx, gz = 1e-3, 0.0, -9.81
+    dt = 1e-3
+    case = free_case()
+    kc = kernel_record(case, derive(case))._replace(gx=0.0, gy=0.0, gz=-9.81)
 
     def run(cap):
         pos, vel, rho, psi = pos_n.copy(), vel_n.copy(), rho_n.copy(), psi_n.copy()
         lost = np.zeros(n, np.int8)
         corrector_update(kind.copy(), pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc,
-                         acc_vem, cap, np.zeros(n), np.zeros(n), np.zeros((n, 2)), gx, gz,
-                         dt, 700.0, 1300.0, 1.0, -10.0, -10.0, 10.0, 10.0, lost)
+                         acc_vem, cap, np.zeros(n), np.zeros(n), np.zeros((n, 2)), kc,
+                         dt, 700.0, 1300.0, 1.0, np.array([-10.0, -10.0]),
+                         np.array([10.0, 10.0]), lost)
         assert not lost.any()
         return pos, vel
 
@@ -519,7 +518,7 @@ def test_vem_clip_in_corrector_update():
                        acc_vem)
     for cap, added in ((0.05, clipped), (0.0, acc_vem), (-1.0, np.zeros_like(acc_vem))):
         pos, vel = run(cap)
-        u_ref = vel_n + dt * (acc + added + np.array([gx, gz]))
+        u_ref = vel_n + dt * (acc + added + np.array([kc.gx, kc.gz]))
         np.testing.assert_allclose(vel, u_ref, rtol=1e-15, atol=1e-15)
         np.testing.assert_allclose(pos, pos_n + 0.5 * dt * (vel_n + u_ref), rtol=1e-15,
                                    atol=1e-15)
@@ -593,11 +592,8 @@ def test_hpdc_divergence_source(hpdc_tank):
 # ------------------------------------------------------------------------------------
 
 def _ops(s, dt_i):
-    from parsph.kernels.shifting import ops_shift
     p = s.p
-    ops_dt = np.full(p.n, dt_i)
-    ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, ops_dt, *s.cells(), s.d.h,
-              s.inv_h, s.w_a, s.f_coef, s.support2, s.w_dp, s.dt, s.shift_cap, p.shift_ops)
+    s.ops_shift(np.full(p.n, dt_i), s.dt)
     return p.shift_ops.copy()
 
 
@@ -628,7 +624,7 @@ def test_ops_uniform_lattice_and_gap():
     S = -V * F(r[near])[:, None] * rvec[near] * (1.0 + w)[:, None]
     ref = -0.5 * H * H * s.dt / (0.1 * dt_i) * S
     scale = np.abs(ref).max()
-    assert scale < s.shift_cap
+    assert scale < s.kc.shift_cap
     err = np.abs(shift[near] - ref).max() / scale
     inner_full = deep_inside(s_full.p.pos, (0, 0), (30 * DP, 30 * DP), 2 * H)
     sym = np.abs(full[inner_full]).max() / scale

@@ -19,7 +19,7 @@ from mpitools import RUNS
 
 from parsph.config import load_case
 from parsph.kernels import FLUID
-from parsph.kernels.ppe import ppe_coefficients, ppe_matvec
+from parsph.kernels.ppe import ppe_matvec
 from parsph.ppe_solve import conjugate_gradients, inverse_diagonal, laplacian_product
 from parsph.simulation import build_solver
 
@@ -35,8 +35,7 @@ def manufactured_system(dp, overrides=()):
     p = s.p
     nb_start, nb_index = s.cells()
     coef, diag = np.empty(len(nb_index)), np.empty(p.n)
-    ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, s.inv_h, s.f_coef,
-                     s.support2, coef, diag)
+    s.k.ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, s.kc, coef, diag)
     unknown = (p.kind == FLUID) & ~np.isin(p.cat, (0, 1, 4))
     exact = np.where(unknown, np.cos(math.pi * p.pos[:, 0] / L)
                      * np.cos(math.pi * p.pos[:, 1] / (2 * H)), 0.0)
@@ -168,15 +167,13 @@ def swirling():
 
 
 def test_the_nested_gradient_is_minus_the_adjoint_of_the_divergence(swirling):
-    from parsph.kernels.ppe import nested_gradient
     s = swirling
     p = s.p
     fluid = p.kind == FLUID
     rng = np.random.default_rng(5)
     q = np.where(fluid, rng.normal(size=p.n), 0.0)
     g = np.zeros((p.n, 2))
-    nested_gradient(p.pos, p.rho, p.mass, p.kind, *s.cells(), s.inv_h, s.f_coef, s.support2,
-                    q, g)
+    s.k.nested_gradient(p.pos, p.rho, p.mass, p.kind, *s.cells(), s.kc, q, g)
     # <q, D u>_V = -<u, G q>_V for a fluid velocity field u (walls at rest): D from the
     # diagnostic divergence of the solver (§11), G = rho * g
     u = np.where(fluid[:, None], rng.normal(size=(p.n, 2)), 0.0)

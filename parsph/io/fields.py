@@ -1,16 +1,25 @@
-"""Particle field snapshots for ParaView (``OUT/fields/``).
+"""Particle field snapshots for ParaView (``OUT/fields/``), 2-D or 3-D.
+
+The dimension ``d`` of a snapshot is given by its positions: ``pos`` of shape (N, 2) is the
+2-D code's (x, z) plane, ``pos`` of shape (N, 3) is 3-D (x, y, z).  Every vector field of a
+snapshot must have the same width ``d`` as ``pos`` (a 3-D ``pos`` with an (N, 2) vector, or a
+2-D ``pos`` with an (N, 3) vector, is a ValueError naming the field).
 
 Per snapshot ``k`` (``fields_{k:06d}``)::
 
     fields_000007.h5    root datasets, one row per particle (N rows):
-                          pos       (N, 2)  the code's (x, z) positions, as given (float)
-                          pos3      (N, 3)  (x, 0, z): geometry for ParaView, whose view of
-                                            the 2-D plane is then the x-z plane
+                          pos       (N, d)  the positions as given (float): (x, z) in 2-D,
+                                            (x, y, z) in 3-D
+                          pos3      (N, 3)  geometry for ParaView: in 2-D (x, 0, z), so that
+                                            ParaView's view of the 2-D plane is the x-z plane;
+                                            in 3-D (x, y, z), a copy of pos
                           <scalar>  (N,)    any dtype: float, int, bool (stored as uint8)
-                          <vector>  (N, 3)  a 2-D vector (vx, vz) given as (N, 2) is stored
-                                            padded as (vx, 0, vz), matching pos3
-                        attributes: time, index, n_particles, format = "parsph-fields",
-                        format_version = 1, vector_fields (names of the padded vectors)
+                          <vector>  (N, 3)  in 2-D a vector (vx, vz) given as (N, 2) is stored
+                                            padded as (vx, 0, vz), matching pos3; in 3-D a
+                                            vector given as (N, 3) is stored as it is
+                        attributes: time, index, n_particles, dim (2 or 3),
+                        format = "parsph-fields", format_version = 1,
+                        vector_fields (names of the vector datasets)
     fields_000007.xmf   XDMF 3 description: Polyvertex topology, XYZ geometry from /pos3,
                         one node-centred Attribute (Scalar or Vector) per other dataset
 
@@ -20,6 +29,12 @@ and, rewritten after every snapshot::
                         (open this one in ParaView, "XDMF Reader" or "Xdmf3 Reader")
     index.json          {"format": "parsph-fields-index", "format_version": 1,
                          "snapshots": [{"index": k, "time": t, "file": "fields_0000kk.h5"}, ...]}
+
+``format_version`` stays 1 for both dimensions: the 3-D layout only adds the ``dim``
+attribute and allows (N, 3) ``pos``; everything a version-1 reader uses (pos3 as the XYZ
+geometry, (N, 3) vectors, the attributes, the XDMF and index files) is unchanged.  A file
+without ``dim`` was written before it existed and is 2-D.  Nothing here stops one
+collection from holding both 2-D and 3-D snapshots; keeping a run to one is the caller's job.
 
 All files are written atomically.  On a restart, writing snapshot ``k`` drops every entry
 with index >= k from the collection and the index (their files are overwritten as the run
@@ -88,18 +103,24 @@ def _number_type(dtype: np.dtype) -> tuple[str, int]:
     return ("Int" if k == "i" else "UInt"), size
 
 
-def _prepare(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str], int]:
+def _prepare(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], list[str], int,
+                                                     int]:
+    """Validate and cast ``fields``; return (datasets, vector names, N, dim)."""
     if "pos" not in fields:
-        raise ValueError("fields must contain 'pos' (N, 2)")
+        raise ValueError("fields must contain 'pos' (N, 2) or (N, 3)")
     pos = np.asarray(fields["pos"])
-    if pos.ndim != 2 or pos.shape[1] != 2:
-        raise ValueError(f"pos must have shape (N, 2), got {pos.shape}")
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
+        raise ValueError(f"pos must have shape (N, 2) or (N, 3), got {pos.shape}")
     if pos.dtype.kind != "f" or pos.dtype.itemsize < 4:
         pos = pos.astype(np.float64)
-    n = pos.shape[0]
-    pos3 = np.zeros((n, 3), dtype=pos.dtype)
-    pos3[:, 0], pos3[:, 2] = pos[:, 0], pos[:, 1]
-    out = {"pos": np.ascontiguousarray(pos), "pos3": pos3}
+    n, dim = pos.shape
+    pos = np.ascontiguousarray(pos)
+    if dim == 2:
+        pos3 = np.zeros((n, 3), dtype=pos.dtype)
+        pos3[:, 0], pos3[:, 2] = pos[:, 0], pos[:, 1]
+    else:
+        pos3 = pos.copy()
+    out = {"pos": pos, "pos3": pos3}
     vectors = []
     for name, value in fields.items():
         if name == "pos":
@@ -109,15 +130,22 @@ def _prepare(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], l
         arr = np.asarray(value)
         if arr.ndim == 1 and arr.shape[0] == n:
             out[name] = np.ascontiguousarray(_storable(name, arr))
-        elif arr.ndim == 2 and arr.shape == (n, 2):
+        elif arr.ndim == 2 and arr.shape == (n, dim):
             arr = _storable(name, arr)
-            padded = np.zeros((n, 3), dtype=arr.dtype)
-            padded[:, 0], padded[:, 2] = arr[:, 0], arr[:, 1]
-            out[name] = padded
+            if dim == 2:
+                padded = np.zeros((n, 3), dtype=arr.dtype)
+                padded[:, 0], padded[:, 2] = arr[:, 0], arr[:, 1]
+                out[name] = padded
+            else:
+                out[name] = np.ascontiguousarray(arr)
             vectors.append(name)
+        elif arr.ndim == 2 and arr.shape[0] == n and arr.shape[1] in (2, 3):
+            raise ValueError(f"field {name!r} has shape {arr.shape}: a {arr.shape[1]}-D vector "
+                             f"with {dim}-D pos {pos.shape}; expected ({n}, {dim})")
         else:
-            raise ValueError(f"field {name!r} has shape {arr.shape}; expected ({n},) or ({n}, 2)")
-    return out, vectors, n
+            raise ValueError(f"field {name!r} has shape {arr.shape}; "
+                             f"expected ({n},) or ({n}, {dim})")
+    return out, vectors, n, dim
 
 
 def _data_item(parent: ET.Element, h5name: str, dsname: str, arr: np.ndarray) -> None:
@@ -211,7 +239,7 @@ def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarr
     time = float(time)
     if not math.isfinite(time):
         raise ValueError(f"time must be finite (got {time!r})")
-    data, vectors, n = _prepare(fields)
+    data, vectors, n, dim = _prepare(fields)
 
     fields_dir = os.path.join(os.fspath(out_dir), FIELDS_DIR)
     try:
@@ -226,6 +254,7 @@ def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarr
         f.attrs["time"] = time
         f.attrs["index"] = np.int64(index)
         f.attrs["n_particles"] = np.int64(n)
+        f.attrs["dim"] = np.int64(dim)
         f.attrs["format"] = FORMAT
         f.attrs["format_version"] = np.int64(FORMAT_VERSION)
         f.attrs["vector_fields"] = np.array(vectors, dtype=h5py.string_dtype())

@@ -8,82 +8,96 @@ docs/theory.md §10.2), fluid particles only.
                 u^{n+1} = u^n + dt (a^{n+1/2} + g)
                 x^{n+1} = x^n + dt/2 (u^n + u^{n+1}) + shift
     with a^{n+1/2} including the capped VEM acceleration in the corrector only.
+`build(dim)` returns the updates for D = 2 or 3.
 """
+import functools
 import math
+from types import SimpleNamespace
 
 import numba
 from numba import prange
 
-from . import FLUID, LOST
-
-LOST_DENSITY = 1
-LOST_MOVED = 2
-LOST_DOMAIN = 3
-LOST_NAN = 4
+from . import FLUID, LOST, LOST_DENSITY, LOST_DOMAIN, LOST_MOVED, LOST_NAN
+from .space import dot, load, store
 
 
-@numba.njit(parallel=True, cache=True)
-def predictor_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, drho, dpsi,
-                     gx, gz, dt):
-    half = 0.5 * dt
-    for i in prange(pos.shape[0]):
-        if kind[i] != FLUID:
-            continue
-        rho[i] = rho_n[i] + half * drho[i]
-        psi[i] = psi_n[i] + half * dpsi[i]
-        vel[i, 0] = vel_n[i, 0] + half * (acc[i, 0] + gx)
-        vel[i, 1] = vel_n[i, 1] + half * (acc[i, 1] + gz)
-        pos[i, 0] = pos_n[i, 0] + half * vel_n[i, 0]
-        pos[i, 1] = pos_n[i, 1] + half * vel_n[i, 1]
+@functools.cache
+def build(dim):
+    @numba.njit(parallel=True, cache=True)
+    def predictor_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, drho,
+                         dpsi, kc, dt):
+        half = 0.5 * dt
+        for i in prange(pos.shape[0]):
+            if kind[i] != FLUID:
+                continue
+            rho[i] = rho_n[i] + half * drho[i]
+            psi[i] = psi_n[i] + half * dpsi[i]
+            ax, ay, az = load(acc, i, dim)
+            ux, uy, uz = load(vel_n, i, dim)
+            x, y, z = load(pos_n, i, dim)
+            store(vel, i, ux + half * (ax + kc.gx), uy + half * (ay + kc.gy),
+                  uz + half * (az + kc.gz), dim)
+            store(pos, i, x + half * ux, y + half * uy, z + half * uz, dim)
 
+    @numba.njit(parallel=True, cache=True)
+    def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, acc_vem,
+                         vem_cap, drho, dpsi, shift, kc, dt, rho_min, rho_max, move_limit,
+                         box_lo, box_hi, lost_reason):
+        """Full-step update. acc_vem, the VEM/VEM+ acceleration, is added to acc with its
+        magnitude capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap;
+        vem_cap < 0: VEM off). shift is added to the position (VCS + OPS). Flags particles
+        that must be removed (kind -> LOST, with the reason in lost_reason: density out of
+        [rho_min, rho_max], a displacement component above move_limit in one step, outside
+        the domain box [box_lo, box_hi] (length-D arrays), or a non-finite value)."""
+        for i in prange(pos.shape[0]):
+            lost_reason[i] = 0
+            if kind[i] != FLUID:
+                continue
+            eps = -(drho[i] / rho[i]) * dt
+            r = rho_n[i] * (2.0 - eps) / (2.0 + eps)
+            rho[i] = r
+            psi[i] = psi_n[i] + dt * dpsi[i]
+            ax, ay, az = load(acc, i, dim)
+            if vem_cap >= 0.0:
+                vx, vy, vz = load(acc_vem, i, dim)
+                mag = math.sqrt(dot(vx, vy, vz, vx, vy, vz, dim))
+                amax = vem_cap * math.sqrt(dot(ax, ay, az, ax, ay, az, dim))
+                if vem_cap > 0.0 and mag > amax:
+                    ax += amax * vx / mag
+                    ay += amax * vy / mag
+                    az += amax * vz / mag
+                else:
+                    ax += vx
+                    ay += vy
+                    az += vz
+            unx, uny, unz = load(vel_n, i, dim)
+            xn, yn, zn = load(pos_n, i, dim)
+            sx, sy, sz = load(shift, i, dim)
+            ux = unx + dt * (ax + kc.gx)
+            uy = uny + dt * (ay + kc.gy)
+            uz = unz + dt * (az + kc.gz)
+            x = xn + 0.5 * dt * (unx + ux) + sx
+            y = yn + 0.5 * dt * (uny + uy) + sy
+            z = zn + 0.5 * dt * (unz + uz) + sz
+            store(vel, i, ux, uy, uz, dim)
+            store(pos, i, x, y, z, dim)
+            reason = 0
+            finite = r == r and ux == ux and uz == uz and x == x and z == z
+            if dim == 3:
+                finite = finite and uy == uy and y == y
+            if not finite:
+                reason = LOST_NAN
+            elif r < rho_min or r > rho_max:
+                reason = LOST_DENSITY
+            elif abs(x - xn) > move_limit or abs(z - zn) > move_limit or (
+                    dim == 3 and abs(y - yn) > move_limit):
+                reason = LOST_MOVED
+            elif not (box_lo[0] < x < box_hi[0] and box_lo[dim - 1] < z < box_hi[dim - 1]
+                      and (dim == 2 or box_lo[1] < y < box_hi[1])):
+                reason = LOST_DOMAIN
+            if reason != 0:
+                lost_reason[i] = reason
+                kind[i] = LOST
 
-@numba.njit(parallel=True, cache=True)
-def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, acc_vem,
-                     vem_cap, drho, dpsi, shift, gx, gz, dt, rho_min, rho_max, move_limit, lo_x, lo_z, hi_x, hi_z,
-                     lost_reason):
-    """Full-step update. acc_vem, the VEM/VEM+ acceleration, is added to acc with its
-    magnitude capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
-    VEM off). shift is added to the position (VCS + OPS). Flags particles that must be removed (kind -> LOST, with the
-    reason in lost_reason: density out of [rho_min, rho_max], a displacement component
-    above move_limit in one step, outside the domain box, or a non-finite value)."""
-    for i in prange(pos.shape[0]):
-        lost_reason[i] = 0
-        if kind[i] != FLUID:
-            continue
-        eps = -(drho[i] / rho[i]) * dt
-        r = rho_n[i] * (2.0 - eps) / (2.0 + eps)
-        rho[i] = r
-        psi[i] = psi_n[i] + dt * dpsi[i]
-        ax = acc[i, 0]
-        az = acc[i, 1]
-        if vem_cap >= 0.0:
-            vx = acc_vem[i, 0]
-            vz = acc_vem[i, 1]
-            mag = math.sqrt(vx * vx + vz * vz)
-            amax = vem_cap * math.sqrt(ax * ax + az * az)
-            if vem_cap > 0.0 and mag > amax:
-                ax += amax * vx / mag
-                az += amax * vz / mag
-            else:
-                ax += vx
-                az += vz
-        ux = vel_n[i, 0] + dt * (ax + gx)
-        uz = vel_n[i, 1] + dt * (az + gz)
-        x = pos_n[i, 0] + 0.5 * dt * (vel_n[i, 0] + ux) + shift[i, 0]
-        z = pos_n[i, 1] + 0.5 * dt * (vel_n[i, 1] + uz) + shift[i, 1]
-        vel[i, 0] = ux
-        vel[i, 1] = uz
-        pos[i, 0] = x
-        pos[i, 1] = z
-        reason = 0
-        if not (r == r and ux == ux and uz == uz and x == x and z == z):
-            reason = LOST_NAN
-        elif r < rho_min or r > rho_max:
-            reason = LOST_DENSITY
-        elif abs(x - pos_n[i, 0]) > move_limit or abs(z - pos_n[i, 1]) > move_limit:
-            reason = LOST_MOVED
-        elif not (lo_x < x < hi_x and lo_z < z < hi_z):
-            reason = LOST_DOMAIN
-        if reason != 0:
-            lost_reason[i] = reason
-            kind[i] = LOST
+    return SimpleNamespace(predictor_update=predictor_update,
+                           corrector_update=corrector_update)

@@ -22,179 +22,251 @@ particles (categories 0, 1, 4); free-surface vicinity (2): the new value of the 
 neighbour k* times (2h - d*)/(2h), 0 if there is none (the reference code leaves that case
 undefined); wall particles: the Shepard average of the fluid's old values p^k (0 if none),
 an approximation of a homogeneous Neumann condition.
-Units (2-D, per metre of span): p in Pa, a_ij and d in m/kg, s_i in 1/s^2.
+Units: p in Pa, a_ij and d in m^(4-D)/kg (m/kg in 2-D, per metre of span; 1/kg in 3-D),
+s_i in 1/s^2. `build(dim)` returns the kernels for D = 2 or 3.
 """
+import functools
 import math
+from types import SimpleNamespace
 
 import numba
 from numba import prange
 
-from . import FLUID, WALL
+from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
+from .space import dot, load, separation, store
 from .wendland import wendland_f, wendland_w
 
 
-@numba.njit(parallel=True, cache=True)
-def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, inv_h, w_a, f_coef,
-                   support2, c0, dt, rho0, rhoref, kernel_sum, with_vcs, with_vem2,
-                   vem2_source_all, vem2_solve_wall_vicinity, vem2_diagonal, divu_all,
-                   p_vcs_old, p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
-    """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the Jacobi
-    sweep of p_VCS / p_VEM-II with the Dirichlet (categories 0, 1, 4; for p_VEM-II category 4
-    only unless vem2_solve_wall_vicinity) and wall conditions; a particle without
-    neighbours under option A (zero diagonal) keeps p_VEM-II = 0.
-    The vicinity condition (category 2) needs the new inner values: `ppe_vicinity`."""
-    d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
-    d_vem2 = vem2_diagonal / (rho0 * c0 * c0 * dt * dt)
-    c2dt = c0 * c0 * dt
-    for i in prange(pos.shape[0]):
-        ki = kind[i]
-        xi = pos[i, 0]
-        zi = pos[i, 1]
-        if ki == WALL:
-            divu_fluid[i] = 0.0
-            p_vem[i] = 0.0
-            sw = 0.0
-            s1 = 0.0
-            s2 = 0.0
+@functools.cache
+def build(dim):
+    @numba.njit(parallel=True, cache=True)
+    def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, kc, dt, rhoref,
+                       kernel_sum, with_vcs, with_vem2, vem2_source_all,
+                       vem2_solve_wall_vicinity, vem2_diagonal, divu_all, p_vcs_old,
+                       p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
+        """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the
+        Jacobi sweep of p_VCS / p_VEM-II with the Dirichlet (SPLASH, FREE_SURFACE,
+        WALL_VICINITY; for p_VEM-II WALL_VICINITY only unless vem2_solve_wall_vicinity)
+        and wall conditions; a particle without neighbours under option A (zero
+        diagonal) keeps p_VEM-II = 0. The vicinity condition (SURFACE_VICINITY) needs the
+        new inner values: `ppe_vicinity`."""
+        c0 = kc.c0
+        d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
+        d_vem2 = vem2_diagonal / (kc.rho0 * c0 * c0 * dt * dt)
+        c2dt = c0 * c0 * dt
+        for i in prange(pos.shape[0]):
+            ki = kind[i]
+            xi, yi, zi = load(pos, i, dim)
+            if ki == WALL:
+                divu_fluid[i] = 0.0
+                p_vem[i] = 0.0
+                sw = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                for k in range(nb_start[i], nb_start[i + 1]):
+                    j = nb_index[k]
+                    if kind[j] != FLUID:
+                        continue
+                    r2 = separation(pos, xi, yi, zi, j, dim)[3]
+                    if r2 > kc.support2:
+                        continue
+                    w = wendland_w(math.sqrt(r2), kc.inv_h, kc.w_a)
+                    sw += w
+                    s1 += p_vcs_old[j] * w
+                    s2 += p_vem2_old[j] * w
+                p_vcs_new[i] = s1 / sw if sw > 0.0 and with_vcs else 0.0
+                p_vem2_new[i] = s2 / sw if sw > 0.0 and with_vem2 else 0.0
+                continue
+            if ki != FLUID:
+                continue
+            uxi, uyi, uzi = load(vel, i, dim)
+            rhoi = rho[i]
+            dv = 0.0
+            a_sum = 0.0
+            pa1 = 0.0
+            pa2 = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
                 j = nb_index[k]
-                if kind[j] != FLUID:
+                kj = kind[j]
+                if kj != FLUID and kj != WALL:
                     continue
-                dx = xi - pos[j, 0]
-                dz = zi - pos[j, 1]
-                r2 = dx * dx + dz * dz
-                if r2 > support2:
+                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
+                if r2 > kc.support2 or r2 < 1e-18:
                     continue
-                w = wendland_w(math.sqrt(r2), inv_h, w_a)
-                sw += w
-                s1 += p_vcs_old[j] * w
-                s2 += p_vem2_old[j] * w
-            p_vcs_new[i] = s1 / sw if sw > 0.0 and with_vcs else 0.0
-            p_vem2_new[i] = s2 / sw if sw > 0.0 and with_vem2 else 0.0
-            continue
-        if ki != FLUID:
-            continue
-        uxi = vel[i, 0]
-        uzi = vel[i, 1]
-        rhoi = rho[i]
-        dv = 0.0
-        a_sum = 0.0
-        pa1 = 0.0
-        pa2 = 0.0
-        for k in range(nb_start[i], nb_start[i + 1]):
-            j = nb_index[k]
-            kj = kind[j]
-            if kj != FLUID and kj != WALL:
+                fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
+                if kj == FLUID:
+                    uxj, uyj, uzj = load(vel, j, dim)
+                    dv -= mass[j] / rho[j] * fr * dot(uxi - uxj, uyi - uyj, uzi - uzj,
+                                                      dx, dy, dz, dim)
+                rs = rhoi + rho[j]
+                a = 8.0 * mass[j] / (rs * rs) * (-fr)      # (-r . grad W)/r^2 = -F
+                a_sum += a
+                pa1 += a * p_vcs_old[j]
+                pa2 += a * p_vem2_old[j]
+            divu_fluid[i] = dv
+            p_vem[i] = -rhoi * c2dt * dv
+            c = cat[i]
+            dirichlet = c == SPLASH or c == FREE_SURFACE or c == WALL_VICINITY
+            if with_vcs and not dirichlet:
+                src = (kernel_sum[i] - rhoref) / (rhoref * dt * dt)
+                p_vcs_new[i] = (pa1 + src) / (a_sum + d_vcs)
+            else:
+                p_vcs_new[i] = 0.0
+            dirichlet2 = c == SPLASH or c == FREE_SURFACE or (
+                c == WALL_VICINITY and not vem2_solve_wall_vicinity)
+            if with_vem2 and not dirichlet2 and a_sum + d_vem2 > 0.0:
+                src2 = divu_all[i] if vem2_source_all else dv
+                p_vem2_new[i] = (pa2 - src2 / dt) / (a_sum + d_vem2)
+            else:
+                p_vem2_new[i] = 0.0
+
+    @numba.njit(parallel=True, cache=True)
+    def ppe_vicinity(pos, kind, cat, nb_start, nb_index, kc, p_vcs_new, p_vem2_new,
+                     p_vcs, p_vem2):
+        """SURFACE_VICINITY particles take the new values of the nearest INNER neighbour
+        scaled by (2h - d*)/(2h) (0 if none); every other particle copies its new values.
+        Writes the persistent arrays p_vcs, p_vem2."""
+        support = kc.support
+        for i in prange(pos.shape[0]):
+            if kind[i] != FLUID or cat[i] != SURFACE_VICINITY:
+                p_vcs[i] = p_vcs_new[i]
+                p_vem2[i] = p_vem2_new[i]
                 continue
-            dx = xi - pos[j, 0]
-            dz = zi - pos[j, 1]
-            r2 = dx * dx + dz * dz
-            if r2 > support2 or r2 < 1e-18:
-                continue
-            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-            if kj == FLUID:
-                dv -= mass[j] / rho[j] * fr * ((uxi - vel[j, 0]) * dx + (uzi - vel[j, 1]) * dz)
-            rs = rhoi + rho[j]
-            a = 8.0 * mass[j] / (rs * rs) * (-fr)      # (-r . grad W)/r^2 = -F
-            a_sum += a
-            pa1 += a * p_vcs_old[j]
-            pa2 += a * p_vem2_old[j]
-        divu_fluid[i] = dv
-        p_vem[i] = -rhoi * c2dt * dv
-        c = cat[i]
-        dirichlet = c == 0 or c == 1 or c == 4
-        if with_vcs and not dirichlet:
-            src = (kernel_sum[i] - rhoref) / (rhoref * dt * dt)
-            p_vcs_new[i] = (pa1 + src) / (a_sum + d_vcs)
-        else:
-            p_vcs_new[i] = 0.0
-        dirichlet2 = c == 0 or c == 1 or (c == 4 and not vem2_solve_wall_vicinity)
-        if with_vem2 and not dirichlet2 and a_sum + d_vem2 > 0.0:
-            src2 = divu_all[i] if vem2_source_all else dv
-            p_vem2_new[i] = (pa2 - src2 / dt) / (a_sum + d_vem2)
-        else:
-            p_vem2_new[i] = 0.0
+            xi, yi, zi = load(pos, i, dim)
+            best = 1e300
+            best_j = -1
+            for k in range(nb_start[i], nb_start[i + 1]):
+                j = nb_index[k]
+                if kind[j] != FLUID or cat[j] != INNER:
+                    continue
+                r2 = separation(pos, xi, yi, zi, j, dim)[3]
+                if r2 < best and r2 <= support * support:
+                    best = r2
+                    best_j = j
+            if best_j < 0:
+                p_vcs[i] = 0.0
+                p_vem2[i] = 0.0
+            else:
+                f = (support - math.sqrt(best)) / support
+                p_vcs[i] = p_vcs_new[best_j] * f
+                p_vem2[i] = p_vem2_new[best_j] * f
+
+    # ------------------------------------------------------------------------------------------
+    # The converged VEM+ solve (scheme.vem_plus_solver = "cg"): the paper's eq. 4,
+    #     { div(grad p_II / rho) }_i = <div u>_i / dt,
+    # as the symmetric positive definite system  (A + d) p = b  over the unknown particles U
+    # (fluid, not Dirichlet), with
+    #     (A p)_i = sum_{j in F} a_ij (p_i - p_j),   a_ij = 8 m_j/(rho_i + rho_j)^2 (-F_ij),
+    #     b_i = -<div u>_i / dt,                    d = diagonal / (rho0 c0^2 dt^2)  (0: eq. 4)
+    # p_j = 0 for the Dirichlet particles (free surface, splash and, by choice, wall vicinity);
+    # wall neighbours are left out of the sum, which is the homogeneous Neumann condition
+    # p_w = p_i pair by pair (no flux through the wall). a_ij = a_ji exactly (equal fluid
+    # masses), so A is symmetric; with a Dirichlet particle in reach of every connected set of
+    # unknowns it is positive definite. Units: a_ij, A in m^(4-D)/kg, p in
+    # Pa, b in 1/s^2.
+    # ------------------------------------------------------------------------------------------
+
+    @numba.njit(parallel=True, cache=True)
+    def ppe_coefficients(pos, rho, mass, kind, nb_start, nb_index, kc, coef, diag):
+        """coef[k] = a_ij of the neighbour-list entry k (i's row, j = nb_index[k]) for a fluid
+        pair within 2h, 0 otherwise; diag[i] = sum_k coef[k] (0 for walls)."""
+        for i in prange(pos.shape[0]):
+            s = 0.0
+            fluid_i = kind[i] == FLUID
+            xi, yi, zi = load(pos, i, dim)
+            for k in range(nb_start[i], nb_start[i + 1]):
+                coef[k] = 0.0
+                j = nb_index[k]
+                if not fluid_i or kind[j] != FLUID:
+                    continue
+                r2 = separation(pos, xi, yi, zi, j, dim)[3]
+                if r2 > kc.support2 or r2 < 1e-18:
+                    continue
+                fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
+                rs = rho[i] + rho[j]
+                a = 8.0 * mass[j] / (rs * rs) * (-fr)
+                coef[k] = a
+                s += a
+            diag[i] = s
 
 
-@numba.njit(parallel=True, cache=True)
-def ppe_vicinity(pos, kind, cat, nb_start, nb_index, support, p_vcs_new, p_vem2_new,
-                 p_vcs, p_vem2):
-    """Category-2 particles take the new values of the nearest inner (cat 3) neighbour
-    scaled by (2h - d*)/(2h) (0 if none); every other particle copies its new values.
-    Writes the persistent arrays p_vcs, p_vem2."""
-    for i in prange(pos.shape[0]):
-        if kind[i] != FLUID or cat[i] != 2:
-            p_vcs[i] = p_vcs_new[i]
-            p_vem2[i] = p_vem2_new[i]
-            continue
-        xi = pos[i, 0]
-        zi = pos[i, 1]
-        best = 1e300
-        best_j = -1
-        for k in range(nb_start[i], nb_start[i + 1]):
-            j = nb_index[k]
-            if kind[j] != FLUID or cat[j] != 3:
-                continue
-            dx = xi - pos[j, 0]
-            dz = zi - pos[j, 1]
-            r2 = dx * dx + dz * dz
-            if r2 < best and r2 <= support * support:
-                best = r2
-                best_j = j
-        if best_j < 0:
-            p_vcs[i] = 0.0
-            p_vem2[i] = 0.0
-        else:
-            f = (support - math.sqrt(best)) / support
-            p_vcs[i] = p_vcs_new[best_j] * f
-            p_vem2[i] = p_vem2_new[best_j] * f
+    # ------------------------------------------------------------------------------------------
+    # The nested operator (scheme.vem_plus_laplacian = "nested"): eq. 4's div(grad p / rho)
+    # written with parsph's own SPH divergence and gradient, so that one converged solve
+    # removes the discrete divergence it starts from:
+    #     D_i u = sum_{j in F+B} V_j (u_j - u_i) . grad_i W_ij       (the <div u> of §11; walls
+    #                                                                  move with the tank)
+    #     G_i p = sum_{j in F+B} V_j (p_i + p_j) grad_i W_ij,  p = 0 on walls,
+    # G = -D^T in the inner product sum_i V_i (.)(.) (summation by parts), so
+    #     K p = -D(G p / rho)  is symmetric positive semi-definite in that inner product,
+    # and K p = -<div u>/dt makes D(u - dt G p / rho) = 0 on the unknown particles. The
+    # acceleration is a_II = -G p / rho. Units: G p / rho in m/s^2 per Pa... G p in Pa/m.
+    # ------------------------------------------------------------------------------------------
 
-
-# ------------------------------------------------------------------------------------------
-# The converged VEM+ solve (scheme.vem_plus_solver = "cg"): the paper's eq. 4,
-#     { div(grad p_II / rho) }_i = <div u>_i / dt,
-# as the symmetric positive definite system  (A + d) p = b  over the unknown particles U
-# (fluid, not Dirichlet), with
-#     (A p)_i = sum_{j in F} a_ij (p_i - p_j),   a_ij = 8 m_j/(rho_i + rho_j)^2 (-F_ij),
-#     b_i = -<div u>_i / dt,                    d = diagonal / (rho0 c0^2 dt^2)  (0: eq. 4)
-# p_j = 0 for the Dirichlet particles (free surface, splash and, by choice, wall vicinity);
-# wall neighbours are left out of the sum, which is the homogeneous Neumann condition
-# p_w = p_i pair by pair (no flux through the wall). a_ij = a_ji exactly (equal fluid
-# masses), so A is symmetric; with a Dirichlet particle in reach of every connected set of
-# unknowns it is positive definite. Units: a_ij, A in m/kg (2-D, per metre of span), p in
-# Pa, b in 1/s^2.
-# ------------------------------------------------------------------------------------------
-
-@numba.njit(parallel=True, cache=True)
-def ppe_coefficients(pos, rho, mass, kind, nb_start, nb_index, inv_h, f_coef, support2,
-                     coef, diag):
-    """coef[k] = a_ij of the neighbour-list entry k (i's row, j = nb_index[k]) for a fluid
-    pair within 2h, 0 otherwise; diag[i] = sum_k coef[k] (0 for walls)."""
-    for i in prange(pos.shape[0]):
-        s = 0.0
-        fluid_i = kind[i] == FLUID
-        for k in range(nb_start[i], nb_start[i + 1]):
-            coef[k] = 0.0
-            j = nb_index[k]
-            if not fluid_i or kind[j] != FLUID:
+    @numba.njit(parallel=True, cache=True)
+    def nested_gradient(pos, rho, mass, kind, nb_start, nb_index, kc, p, out):
+        """out_i = G_i p / rho_i [m/s^2 per unit of p/rho... i.e. Pa/m over kg/m^3] for fluid
+        i (p read on fluid neighbours only, walls count with p = 0); 0 for walls."""
+        for i in prange(pos.shape[0]):
+            store(out, i, 0.0, 0.0, 0.0, dim)
+            if kind[i] != FLUID:
                 continue
-            dx = pos[i, 0] - pos[j, 0]
-            dz = pos[i, 1] - pos[j, 1]
-            r2 = dx * dx + dz * dz
-            if r2 > support2 or r2 < 1e-18:
+            xi, yi, zi = load(pos, i, dim)
+            gx = 0.0
+            gy = 0.0
+            gz = 0.0
+            pi = p[i]
+            for k in range(nb_start[i], nb_start[i + 1]):
+                j = nb_index[k]
+                kj = kind[j]
+                if kj != FLUID and kj != WALL:
+                    continue
+                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
+                if r2 > kc.support2 or r2 < 1e-18:
+                    continue
+                fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
+                c = mass[j] / rho[j] * (pi + (p[j] if kj == FLUID else 0.0)) * fr
+                gx += c * dx
+                gy += c * dy
+                gz += c * dz
+            store(out, i, gx / rho[i], gy / rho[i], gz / rho[i], dim)
+
+    @numba.njit(parallel=True, cache=True)
+    def nested_product(pos, rho, mass, kind, unknown, nb_start, nb_index, kc, g, out):
+        """out_i = -V_i D_i g for unknown i (g on fluid neighbours, 0 on walls), 0 elsewhere:
+        the V-weighted product of K with the p that gave g = G p / rho."""
+        for i in prange(pos.shape[0]):
+            if not unknown[i]:
+                out[i] = 0.0
                 continue
-            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-            rs = rho[i] + rho[j]
-            a = 8.0 * mass[j] / (rs * rs) * (-fr)
-            coef[k] = a
-            s += a
-        diag[i] = s
+            xi, yi, zi = load(pos, i, dim)
+            s = 0.0
+            gxi, gyi, gzi = load(g, i, dim)
+            for k in range(nb_start[i], nb_start[i + 1]):
+                j = nb_index[k]
+                kj = kind[j]
+                if kj != FLUID and kj != WALL:
+                    continue
+                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
+                if r2 > kc.support2 or r2 < 1e-18:
+                    continue
+                fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
+                if kj == FLUID:
+                    gx, gy, gz = load(g, j, dim)
+                else:
+                    gx, gy, gz = 0.0, 0.0, 0.0
+                s += mass[j] / rho[j] * fr * dot(gx - gxi, gy - gyi, gz - gzi, dx, dy, dz, dim)
+            out[i] = -mass[i] / rho[i] * s
+
+    return SimpleNamespace(pressure_sweep=pressure_sweep, ppe_vicinity=ppe_vicinity,
+                           ppe_coefficients=ppe_coefficients, nested_gradient=nested_gradient,
+                           nested_product=nested_product)
 
 
 @numba.njit(parallel=True, cache=True)
 def ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, p, out):
     """out_i = (diag_i + d) p_i - sum_k coef[k] p_j for unknown i, 0 elsewhere (p holds 0
-    on every particle that is not unknown, halo rows up to date)."""
+    on every particle that is not unknown, halo rows up to date). Dimension-free."""
     for i in prange(p.shape[0]):
         if not unknown[i]:
             out[i] = 0.0
@@ -203,76 +275,3 @@ def ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, p, out):
         for k in range(nb_start[i], nb_start[i + 1]):
             s -= coef[k] * p[nb_index[k]]
         out[i] = s
-
-
-# ------------------------------------------------------------------------------------------
-# The nested operator (scheme.vem_plus_laplacian = "nested"): eq. 4's div(grad p / rho)
-# written with parsph's own SPH divergence and gradient, so that one converged solve
-# removes the discrete divergence it starts from:
-#     D_i u = sum_{j in F+B} V_j (u_j - u_i) . grad_i W_ij       (the <div u> of §11; walls
-#                                                                  move with the tank)
-#     G_i p = sum_{j in F+B} V_j (p_i + p_j) grad_i W_ij,  p = 0 on walls,
-# G = -D^T in the inner product sum_i V_i (.)(.) (summation by parts), so
-#     K p = -D(G p / rho)  is symmetric positive semi-definite in that inner product,
-# and K p = -<div u>/dt makes D(u - dt G p / rho) = 0 on the unknown particles. The
-# acceleration is a_II = -G p / rho. Units: G p / rho in m/s^2 per Pa... G p in Pa/m.
-# ------------------------------------------------------------------------------------------
-
-@numba.njit(parallel=True, cache=True)
-def nested_gradient(pos, rho, mass, kind, nb_start, nb_index, inv_h, f_coef, support2, p,
-                    out):
-    """out_i = G_i p / rho_i [m/s^2 per unit of p/rho... i.e. Pa/m over kg/m^3] for fluid
-    i (p read on fluid neighbours only, walls count with p = 0); 0 for walls."""
-    for i in prange(pos.shape[0]):
-        out[i, 0] = 0.0
-        out[i, 1] = 0.0
-        if kind[i] != FLUID:
-            continue
-        gx = 0.0
-        gz = 0.0
-        pi = p[i]
-        for k in range(nb_start[i], nb_start[i + 1]):
-            j = nb_index[k]
-            kj = kind[j]
-            if kj != FLUID and kj != WALL:
-                continue
-            dx = pos[i, 0] - pos[j, 0]
-            dz = pos[i, 1] - pos[j, 1]
-            r2 = dx * dx + dz * dz
-            if r2 > support2 or r2 < 1e-18:
-                continue
-            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-            c = mass[j] / rho[j] * (pi + (p[j] if kj == FLUID else 0.0)) * fr
-            gx += c * dx
-            gz += c * dz
-        out[i, 0] = gx / rho[i]
-        out[i, 1] = gz / rho[i]
-
-
-@numba.njit(parallel=True, cache=True)
-def nested_product(pos, rho, mass, kind, unknown, nb_start, nb_index, inv_h, f_coef,
-                   support2, g, out):
-    """out_i = -V_i D_i g for unknown i (g on fluid neighbours, 0 on walls), 0 elsewhere:
-    the V-weighted product of K with the p that gave g = G p / rho."""
-    for i in prange(pos.shape[0]):
-        if not unknown[i]:
-            out[i] = 0.0
-            continue
-        s = 0.0
-        gxi = g[i, 0]
-        gzi = g[i, 1]
-        for k in range(nb_start[i], nb_start[i + 1]):
-            j = nb_index[k]
-            kj = kind[j]
-            if kj != FLUID and kj != WALL:
-                continue
-            dx = pos[i, 0] - pos[j, 0]
-            dz = pos[i, 1] - pos[j, 1]
-            r2 = dx * dx + dz * dz
-            if r2 > support2 or r2 < 1e-18:
-                continue
-            fr = wendland_f(math.sqrt(r2), inv_h, f_coef)
-            gx = g[j, 0] if kj == FLUID else 0.0
-            gz = g[j, 1] if kj == FLUID else 0.0
-            s += mass[j] / rho[j] * fr * ((gx - gxi) * dx + (gz - gzi) * dz)
-        out[i] = -mass[i] / rho[i] * s

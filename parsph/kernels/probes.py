@@ -2,45 +2,52 @@
 
     S(x) = sum_j V_j W(x - x_j),    f(x) = sum_j f_j V_j W(x - x_j) / S(x)   (Shepard)
 
-over the selected particle kinds within 2h.
+over the selected particle kinds within 2h. `build(dim)` returns it for D = 2 or 3.
 """
+import functools
 import math
+from types import SimpleNamespace
 
 import numba
 
-from ..neighbors import row_range
+from ..neighbors import cell_of, neighbour_rows, row_range
 from . import FLUID, WALL
+from .space import load, separation
 from .wendland import wendland_w
 
 
-@numba.njit(cache=True)
-def shepard_at_points(points, pos, rho, mass, kind, values, include_walls,
-                      x0, z0, inv_cell, cell_start, ncx, ncz, inv_h, w_a, support2,
-                      out_value, out_sum):
-    """out_sum[k] = S(points[k]) and out_value[k] = sum_j values_j V_j W there (the caller
-    divides, after summing over ranks). Fluid particles always count; wall particles when
-    include_walls."""
-    for k in range(points.shape[0]):
-        px = points[k, 0]
-        pz = points[k, 1]
-        cx = int(math.floor((px - x0) * inv_cell))
-        cz = int(math.floor((pz - z0) * inv_cell))
-        s = 0.0
-        sv = 0.0
-        if 0 <= cx < ncx and 0 <= cz < ncz:
-            for row in range(max(cz - 1, 0), min(cz + 2, ncz)):
-                j0, j1 = row_range(cell_start, ncx, cx, row)
-                for j in range(j0, j1):
-                    kj = kind[j]
-                    if not (kj == FLUID or (include_walls and kj == WALL)):
+@functools.cache
+def build(dim):
+    @numba.njit(cache=True)
+    def shepard_at_points(points, pos, rho, mass, kind, values, include_walls, origin,
+                          inv_cell, shape, cell_start, kc, out_value, out_sum):
+        """out_sum[k] = S(points[k]) and out_value[k] = sum_j values_j V_j W there (the
+        caller divides, after summing over ranks). Fluid particles always count; wall
+        particles when include_walls. origin, shape: the cell grid's lower corner and
+        cell counts (length D)."""
+        for k in range(points.shape[0]):
+            px, py, pz = load(points, k, dim)
+            inside, cx, row = cell_of(px, py, pz, origin, inv_cell, shape, dim)
+            s = 0.0
+            sv = 0.0
+            if inside:
+                ncx = shape[0]
+                rows = neighbour_rows(row, shape, dim)
+                for r in rows:
+                    if r < 0:
                         continue
-                    dx = px - pos[j, 0]
-                    dz = pz - pos[j, 1]
-                    r2 = dx * dx + dz * dz
-                    if r2 > support2:
-                        continue
-                    vw = mass[j] / rho[j] * wendland_w(math.sqrt(r2), inv_h, w_a)
-                    s += vw
-                    sv += values[j] * vw
-        out_sum[k] = s
-        out_value[k] = sv
+                    j0, j1 = row_range(cell_start, ncx, cx, r)
+                    for j in range(j0, j1):
+                        kj = kind[j]
+                        if not (kj == FLUID or (include_walls and kj == WALL)):
+                            continue
+                        r2 = separation(pos, px, py, pz, j, dim)[3]
+                        if r2 > kc.support2:
+                            continue
+                        vw = mass[j] / rho[j] * wendland_w(math.sqrt(r2), kc.inv_h, kc.w_a)
+                        s += vw
+                        sv += values[j] * vw
+            out_sum[k] = s
+            out_value[k] = sv
+
+    return SimpleNamespace(shepard_at_points=shepard_at_points)

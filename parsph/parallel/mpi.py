@@ -119,7 +119,7 @@ class MPIDomain:
         its own cell columns. Its halo holds every particle of the adjacent columns, so a
         sum over the 3x3 cells around a point meets the same particles in the same (cell,
         gid) order as on one rank."""
-        cx = self.grid.cell_coords(np.asarray(points).reshape(-1, 2))[0]
+        cx = self.grid.cell_coords(np.asarray(points).reshape(-1, self.grid.dim))[0]
         return self._rank_of_columns(cx) == self.rank
 
     def from_owners(self, values, mine):

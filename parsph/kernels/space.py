@@ -1,0 +1,64 @@
+"""Vectors of D components inside the kernels (D = 2: x, z; D = 3: x, y, z).
+
+Kernels are written with three scalar components x, y, z; in 2-D, y is the constant 0 and
+arrays have the two columns (x, z). The helpers below take D as an argument; every kernel
+passes a constant captured when its module's ``build(dim)`` made it, so after inlining the
+compiler removes the branches and every y term of a 2-D kernel (a y accumulator that is
+never stored is dead code). In 2-D the arithmetic is the two-component arithmetic, term
+for term, so 2-D results do not depend on the code also serving 3-D.
+"""
+import numba
+
+from . import FLUID, WALL
+
+
+@numba.njit(cache=True, inline="always")
+def load(a, i, dim):
+    """(x, y, z) of row i of an (n, D) array; y = 0 in 2-D."""
+    if dim == 3:
+        return a[i, 0], a[i, 1], a[i, 2]
+    return a[i, 0], 0.0, a[i, 1]
+
+
+@numba.njit(cache=True, inline="always")
+def store(a, i, x, y, z, dim):
+    """Row i of an (n, D) array = (x, y, z) (y dropped in 2-D)."""
+    a[i, 0] = x
+    if dim == 3:
+        a[i, 1] = y
+        a[i, 2] = z
+    else:
+        a[i, 1] = z
+
+
+@numba.njit(cache=True, inline="always")
+def dot(ax, ay, az, bx, by, bz, dim):
+    if dim == 3:
+        return ax * bx + ay * by + az * bz
+    return ax * bx + az * bz
+
+
+@numba.njit(cache=True, inline="always")
+def separation(pos, xi, yi, zi, j, dim):
+    """(dx, dy, dz, r^2) of r_i - r_j, the neighbour-pair prologue of every pair loop."""
+    xj, yj, zj = load(pos, j, dim)
+    dx = xi - xj
+    dy = yi - yj
+    dz = zi - zj
+    return dx, dy, dz, dot(dx, dy, dz, dx, dy, dz, dim)
+
+
+@numba.njit(cache=True, inline="always")
+def interacts(kind_j, r2, support2):
+    """A fluid or wall neighbour inside the support, not the particle itself."""
+    return (kind_j == FLUID or kind_j == WALL) and r2 <= support2 and r2 >= 1e-18
+
+
+@numba.njit(cache=True, inline="always")
+def apply_matrix(m, i, x, y, z, dim):
+    """The row-major D x D matrix in row i of m (n, D*D) times (x, y, z)."""
+    if dim == 3:
+        return (m[i, 0] * x + m[i, 1] * y + m[i, 2] * z,
+                m[i, 3] * x + m[i, 4] * y + m[i, 5] * z,
+                m[i, 6] * x + m[i, 7] * y + m[i, 8] * z)
+    return m[i, 0] * x + m[i, 1] * z, 0.0, m[i, 2] * x + m[i, 3] * z
