@@ -5,7 +5,9 @@
     python analysis/fields.py OUT [OUT ...] -o FIGDIR --field kernel_density --times 1.5 7.4
 
 Each panel is the field snapshot nearest to the asked time (its time is in the title; a run
-must have been made with output.fields_every > 0). Writes FIGDIR/fields_<field>.png.
+must have been made with output.fields_every > 0). Writes FIGDIR/fields_<field>.png. A 3-D
+run is shown in the x-z plane as a slice one particle spacing thick (tank frame), at
+`--slice-y` (default: the middle of the tank's breadth).
 """
 from __future__ import annotations
 
@@ -24,25 +26,36 @@ from parsph.analysis import open_fields  # noqa: E402
 from parsph.case_setup import build_motion  # noqa: E402
 from parsph.config import CaseError, load_case  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
+from parsph.kernels import FLUID, FREE_SURFACE  # noqa: E402
 
 LABELS = {"divu": ("⟨∇·u⟩ [1/s]", "RdBu_r"), "kernel_density": ("ρ̃ / ρref", "viridis")}
 
 
-def snapshot(out, t):
-    """(time, tank-frame positions, field arrays, categories) of the fluid in the snapshot
-    nearest t; the fields are the mapped ones (LABELS) and the continuity density rho."""
+def snapshot(out, t, slice_y=None):
+    """(time, tank-frame (x, z) positions, field arrays, categories) of the fluid in the
+    snapshot nearest t; the fields are the mapped ones (LABELS) and the continuity density
+    rho. 3-D: the particles within dp/2 of y = slice_y (default: mid-breadth)."""
     entries = open_fields(out)
     ts, path = min(entries, key=lambda e: abs(e[0] - t))
     with h5py.File(path, "r") as f:
         data = {k: f[k][()] for k in ("pos", "kind", "category", "divu", "kernel_density",
                                       "rho")}
-    fluid = data["kind"] == 0
-    motion = build_motion(load_case(Path(out) / "run.toml"))
+    case = load_case(Path(out) / "run.toml")
+    motion = build_motion(case)
+    fluid = data["kind"] == FLUID
     pos = data["pos"][fluid]
     if motion.is_moving:
         pos = motion.to_tank_frame(pos, ts)
-    fields = {k: v[fluid] for k, v in data.items() if k in (*LABELS, "rho")}
-    return ts, pos, fields, data["category"][fluid]
+    keep = np.ones(len(pos), dtype=bool)
+    if pos.shape[1] == 3:
+        y = slice_y if slice_y is not None else case.tank.y_front + 0.5 * case.tank.breadth
+        keep = np.abs(pos[:, 1] - y) <= 0.5 * case.particles.dp
+        if not keep.any():
+            raise CaseError(f"--slice-y {y:g}: no fluid particle within dp/2 of it at "
+                            f"t = {ts:g} s in {out}")
+        pos = pos[keep][:, [0, 2]]
+    fields = {k: v[fluid][keep] for k, v in data.items() if k in (*LABELS, "rho")}
+    return ts, pos, fields, data["category"][fluid][keep]
 
 
 def main(argv=None):
@@ -51,17 +64,19 @@ def main(argv=None):
     ap.add_argument("-o", "--out", required=True, help="directory for the figure")
     ap.add_argument("--field", choices=sorted(LABELS), default="divu")
     ap.add_argument("--times", type=float, nargs="+", required=True, help="times [s]")
+    ap.add_argument("--slice-y", type=float, help="3-D runs: y of the x-z slice shown "
+                    "(tank frame, default: the middle of the breadth)")
     ap.add_argument("--range", type=float, nargs=2, metavar=("MIN", "MAX"),
                     help="colour scale (default: symmetric 99th percentile for divu, "
                     "1st-99th percentile for kernel_density, over all panels, without the "
                     "free-surface and splash particles, whose truncated kernels would set it)")
     args = ap.parse_args(argv)
     try:
-        panels = [[(r, *snapshot(r, t)) for t in args.times] for r in args.runs]
+        panels = [[(r, *snapshot(r, t, args.slice_y)) for t in args.times] for r in args.runs]
     except (StateFileError, CaseError, OSError) as e:
         print(f"fields: error: {e}", file=sys.stderr)
         return 2
-    values = np.concatenate([p[3][args.field][p[4] > 1] for row in panels for p in row])
+    values = np.concatenate([p[3][args.field][p[4] > FREE_SURFACE] for row in panels for p in row])
     if args.range:
         lo, hi = args.range
     elif args.field == "divu":

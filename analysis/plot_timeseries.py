@@ -1,5 +1,6 @@
-"""Plot the diagnostics of one or more runs: probe pressures, free-surface elevations,
-energies, volume and kernel-sum density, velocity divergence.
+"""Plot the diagnostics of one or more runs: probe pressures, free-surface elevations, the
+force and moment of the liquid on the tank, energies, volume and kernel-sum density,
+velocity divergence (2-D runs: per metre of span).
 
     python analysis/plot_timeseries.py OUT [OUT ...] -o FIGDIR
 """
@@ -33,10 +34,14 @@ def main(argv=None):
     first = runs[0][1]
     pressures = [v for v in first.data_vars if v.startswith("pressure_")]
     elevations = [v for v in first.data_vars if v.startswith("elevation_")]
-    panels = [(v, "p [Pa]") for v in pressures] + [(v, "z [m]") for v in elevations] + [
-        ("potential_energy", "E_p [J/m]"), ("kinetic_energy", "E_k [J/m]"),
-        ("volume", "V [m^2]"), ("kernel_density_mean", "<rho~>/rhoref"),
-        ("divu_rms", "rms <div u> [1/s]")]
+    three_d = "cog_y" in first
+    span = "" if three_d else "/m"
+    loads = [(v, f"F [N{span}]") for v in first.data_vars if v.startswith("force_")] + [
+        (v, f"M [N m{span}]") for v in first.data_vars if v.startswith("moment_")]
+    panels = [(v, "p [Pa]") for v in pressures] + [(v, "z [m]") for v in elevations] + loads + [
+        ("potential_energy", f"E_p [J{span}]"), ("kinetic_energy", f"E_k [J{span}]"),
+        ("volume", "V [m^3]" if three_d else "V [m^2]"),
+        ("kernel_density_mean", "<rho~>/rhoref"), ("divu_rms", "rms <div u> [1/s]")]
     fig, axes = plt.subplots(len(panels), 1, figsize=(8, 2.0 * len(panels)), sharex=True)
     for ax, (var, unit) in zip(axes, panels):
         for name, ds in runs:

@@ -3,9 +3,11 @@ conjugate gradients) and for VEM+-HPDC by conjugate gradients: full symplectic s
 the main fluid interaction.
 
     NUMBA_NUM_THREADS=1 python benchmarks/throughput.py [CASE.toml] [--steps N] [--set k=v]
+                                                        [--case3d CASE3D.toml] [--only3d]
 
 Prints particle-steps/s per core for the full step and pair evaluations/s per core for
-the fluid interaction (the pass that dominates the step). Numba compilation (or loading
+the fluid interaction (the pass that dominates the step), for the 2-D case and then, as
+"3-D ...", for the 3-D dam break (δR-SPH). Numba compilation (or loading
 from the cache) is timed separately and excluded from both figures.
 """
 from __future__ import annotations
@@ -101,11 +103,16 @@ def main():
     ap.add_argument("case", nargs="?", default=str(ROOT / "runs" / "spheric10.toml"))
     ap.add_argument("--steps", type=int, default=400)
     ap.add_argument("--set", action="append", default=[])
+    ap.add_argument("--case3d", default=str(ROOT / "runs" / "dambreak3d.toml"),
+                    help="the 3-D case (default: the SPHERIC Test 2 dam break, ~44,000 "
+                    "particles); 'none' to skip it")
+    ap.add_argument("--steps3d", type=int, default=60)
+    ap.add_argument("--only3d", action="store_true", help="measure the 3-D case only")
     args = ap.parse_args()
     threads = numba.get_num_threads()
     print(f"numba threads: {threads}  steps per variant: {args.steps}")
     base_step = None
-    for name, extra in VARIANTS.items():
+    for name, extra in ({} if args.only3d else VARIANTS).items():
         case, step_s, n, n_fluid, pair_rate, pairs, compile_s, cg_per_step = measure(
             args.case, args.set + extra, args.steps)
         print(f"\n[{scheme_label(case)}, {name}] {case.case.name}: {n} particles ({n_fluid} "
@@ -121,6 +128,16 @@ def main():
             base_step = step_s
         else:
             print(f"cost relative to δR-SPH: {step_s / base_step:.2f} x")
+    if args.case3d != "none":
+        case, step_s, n, n_fluid, pair_rate, pairs, compile_s, _ = measure(
+            args.case3d, [], args.steps3d)
+        print(f"\n[3-D, {scheme_label(case)}] {case.case.name}: {n} particles ({n_fluid} "
+              f"fluid), {pairs / n_fluid:.1f} neighbours per fluid particle (h = "
+              f"{case.particles.hdp:g} dp)")
+        print(f"compile/cache load + set-up + first step: {compile_s:.2f} s (excluded)")
+        print(f"full step: {step_s * 1e3:.2f} ms")
+        print(f"3-D particle-steps/s per core: {n / step_s / threads:.4g}")
+        print(f"3-D pair evaluations/s per core: {pair_rate / threads:.4g}")
     if os.environ.get("NUMBA_NUM_THREADS") != "1":
         print("note: set NUMBA_NUM_THREADS=1 for the per-core reference figures")
 

@@ -24,7 +24,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from parsph.config import load_case  # noqa: E402
-from parsph.kernels import FLUID  # noqa: E402
+from parsph.kernels import FLUID, INNER  # noqa: E402
 from parsph.simulation import build_solver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,7 +37,7 @@ BASE = ['scheme.divergence="vem+"', "scheme.hpdc=true", 'scheme.vem_plus_solver=
 def rms_by_category(s, values):
     p = s.p
     fluid = p.kind == FLUID
-    inner = fluid & (p.cat == 3)
+    inner = fluid & (p.cat == INNER)
     surface = fluid & np.isin(p.cat, (1, 2, 4))
     return (float(np.sqrt(np.mean(values[inner] ** 2))),
             float(np.sqrt(np.mean(values[surface] ** 2))))

@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 from parsph.analysis import open_run  # noqa: E402
 from parsph.config import CaseError, load_case  # noqa: E402
 from parsph.integrator import RunStopped  # noqa: E402
-from parsph.kernels import FLUID  # noqa: E402
+from parsph.kernels import FLUID, INNER  # noqa: E402
 from parsph.simulation import Run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -114,7 +114,7 @@ def secondary_against_primary(solver):
     rescaled copy of VEM's (docs/theory.md §12, option B)."""
     p = solver.p
     own = solver.domain.owned(p)
-    inner = (p.kind[own] == FLUID) & (p.cat[own] == 3)
+    inner = (p.kind[own] == FLUID) & (p.cat[own] == INNER)
     a, b = p.p_vem[own][inner], p.p_vem2[own][inner]
     return float(a @ b / (a @ a)), float(np.corrcoef(a, b)[0, 1])
 

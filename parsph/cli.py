@@ -57,7 +57,7 @@ def cmd_info(args):
     from .case_setup import build_grid, build_motion, tank_geometry
     from .config import lattice_rounding
     from .kernels.wendland import kernel_constants
-    from .schemes import scheme_label
+    from .schemes import active_schemes, scheme_label
     from .simulation import resolved_case_toml
     case = load_case(args.case, args.set)
     d = derive(case)
@@ -70,6 +70,8 @@ def cmd_info(args):
     dt_est = d.dt_sound
     steps = case.time.t_end / dt_est
     print(f"# scheme: {scheme_label(case)}")
+    for sch in active_schemes(case):
+        print(f"#   {sch.label} (docs/theory.md {sch.theory}): " + "; ".join(sch.acts))
     print(f"# particles: {len(fluid)} fluid + {len(walls)} wall = {n}")
     print(f"# dimension: {d.dim}-D; kernel a_D = {kernel_constants(d.h, d.dim)[0]:.6g} "
           f"1/m^{d.dim}, particle volume dp^{d.dim}, interior <div r> = {d.dim}, "

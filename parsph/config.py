@@ -171,7 +171,7 @@ class TankSection:
                       "between flat end walls) are 3-D.",
                       choices=("rectangular", "circular", "box", "cylinder"))
     length: float = _key(0.9, "m", "Rectangular tank and box: interior length (x), rounded "
-                         "to whole particle spacings (docs/theory.md §13).", positive=True)
+                         "to whole particle spacings (docs/theory.md §13.2).", positive=True)
     breadth: float = _key(0.062, "m", "Box and cylinder (3-D): interior breadth (y), rounded "
                           "to whole particle spacings.", positive=True)
     height: float = _key(0.508, "m", "Rectangular tank and box: interior height (z), rounded "
@@ -199,7 +199,7 @@ class FluidSection:
                                positive=True)
     initial_velocity: str = _key("rest", "-", "'rest'; 'standing_wave': the linear standing "
                                  "wave whose wavelength is the tank length (rectangular "
-                                 "tank, docs/theory.md §14); 'box_mode': the linear (m, n) "
+                                 "tank, docs/theory.md §13.5); 'box_mode': the linear (m, n) "
                                  "sloshing mode `mode` of a box tank.",
                                  choices=("rest", "standing_wave", "box_mode"))
     mode: tuple = _key((1.0, 0.0), "-", "initial_velocity = 'box_mode': the mode (m, n), "
@@ -508,6 +508,17 @@ def _check_inside_tank(case: Case) -> None:
             point = f"({pr.x:g}, {pr.y:g}, {pr.z:g})" if three else f"({pr.x:g}, {pr.z:g})"
             raise CaseError(f"probes[{i}] ({pr.name}): {point} m is outside "
                             f"the tank ({where})")
+    for i, ob in enumerate(case.obstacles):
+        if box:
+            lo_t, hi_t = (x_lo, y_lo, 0.0), (x_hi, y_hi, ext[-1])
+        else:   # the cylinder: the obstacle's (x, z) corners within the circle
+            lo_t, hi_t = (x_lo, y_lo, tk.centre[1] - tk.radius), (x_hi, y_hi,
+                                                                 tk.centre[1] + tk.radius)
+        if not all(l - tol <= a and b <= h + tol for a, b, l, h in zip(ob.lo, ob.hi, lo_t,
+                                                                       hi_t)):
+            raise CaseError(f"obstacles[{i}] ({ob.name}): lo = {list(ob.lo)}, hi = "
+                            f"{list(ob.hi)} m reaches outside the tank interior "
+                            f"{[round(v, 9) for v in lo_t]} .. {[round(v, 9) for v in hi_t]} m")
     for i, g in enumerate(case.gauges):
         y = g.y if three else 0.0
         if not (x_lo - tol <= g.x <= x_hi + tol and y_lo - tol <= y <= y_hi + tol):
@@ -746,7 +757,9 @@ def lattice_rounding(case: Case):
 
 def motion_is_moving(case: Case) -> bool:
     m = case.motion
-    return bool(m.roll_table.file) or any(s.amplitude != 0 for s in (m.roll, m.sway, m.heave))
+    tables = (m.roll_table, m.rotation_x_table, m.rotation_z_table)
+    harmonics = (m.roll, m.sway, m.heave, m.rotation_x, m.rotation_z, m.translation_y)
+    return any(t.file for t in tables) or any(h.amplitude != 0 for h in harmonics)
 
 
 def resolve_path(case: Case, name: str) -> Path:

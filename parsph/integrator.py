@@ -24,6 +24,7 @@ from .kernels.eos import root_series, tait_pressure
 from .kernels.record import KernelConstants
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
+from .schemes import active_schemes
 from .ppe_solve import (conjugate_gradients, inverse_diagonal, laplacian_product,
                         nested_operator)
 
@@ -66,10 +67,11 @@ class Solver:
         self.inv_h, self.w_a, self.f_coef = self.kc.inv_h, self.kc.w_a, self.kc.f_coef
         self.support2 = self.kc.support2
         sch = case.scheme
-        self.hpdc = sch.hpdc
+        on = {scheme.label for scheme in active_schemes(case)}
+        self.hpdc = "HPDC" in on
         self.divergence = sch.divergence
-        self.vcs = sch.vcs
-        self.ops = sch.shifting == "ops"
+        self.vcs = "VCS" in on
+        self.ops = "OPS" in on
         self.want_ops_dt = self.ops
         diagonal = sch.vem_plus_diagonal
         if diagonal == "auto":

@@ -3,14 +3,17 @@
 # interrupted run continues where it stopped when this script is started again (a finished
 # run is skipped). Results go to out/paper/<name>/.
 #
-#   bash runs/paper.sh [spheric|soundspeed|circular12|vemcg|circular50|all|RUN ...]  (NP=2 default)
+#   bash runs/paper.sh [spheric|soundspeed|circular12|vemcg|circular50|three_d|all|RUN ...]
+#                                                                          (NP=2 default)
 #
 # RUN is one run's name (spheric10-dR, spheric10-all, spheric10-dR-c30, spheric10-dR-c40,
 # circ12-dR, circ12-vem-hpdc, circ12-vem+-hpdc, the converged VEM+ runs circ12-vem+cg-hpdc,
 # circ12-vem+cg-hpdc-nocap, circ12-vem+cg2-hpdc (p_VEM-II alone), circ12-vem+cg2-hpdc-nocap,
 # spheric10-all-cg (all schemes with the converged VEM+, to the first impact, 2.75 s),
 # circ50-dR, circ50-vcs, circ50-ops,
-# circ50-ops-vcs, and spheric10-all-dp2, the resolution study, which `all` leaves out), so
+# circ50-ops-vcs, the 3-D runs dambreak3d (SPHERIC Test 2, 6 s) and spheric10_3d (SPHERIC
+# Test 10 in 3-D to the first impact, 2.5 s), each under an hour on 2 ranks here, and
+# spheric10-all-dp2, the resolution study, which `all` leaves out), so
 # two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #
@@ -79,6 +82,8 @@ run_one() {   # run_one NAME: the case and switches of one named run
     circ50-vcs)      launch "$1" "${CIRC50[@]}" --set scheme.vcs=true ;;
     circ50-ops)      launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' ;;
     circ50-ops-vcs)  launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' --set scheme.vcs=true ;;
+    dambreak3d)      launch "$1" runs/dambreak3d.toml ;;
+    spheric10_3d)    launch "$1" runs/spheric10_3d.toml ;;
     *) echo "paper.sh: unknown run '$1' (see the usage line)" >&2; exit 2 ;;
   esac
 }
@@ -89,6 +94,7 @@ GROUP_circular12=(circ12-dR circ12-vem-hpdc circ12-vem+-hpdc)
 GROUP_vemcg=(circ12-vem+cg-hpdc circ12-vem+cg-hpdc-nocap circ12-vem+cg2-hpdc
              circ12-vem+cg2-hpdc-nocap spheric10-all-cg)
 GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
+GROUP_three_d=(dambreak3d spheric10_3d)
 
 [ $# -gt 0 ] || set -- all
 for arg in "$@"; do
@@ -98,8 +104,9 @@ for arg in "$@"; do
     circular12) names=("${GROUP_circular12[@]}") ;;
     vemcg) names=("${GROUP_vemcg[@]}") ;;
     circular50) names=("${GROUP_circular50[@]}") ;;
+    three_d) names=("${GROUP_three_d[@]}") ;;
     all) names=("${GROUP_spheric[@]}" "${GROUP_soundspeed[@]}" "${GROUP_circular12[@]}"
-                "${GROUP_vemcg[@]}" "${GROUP_circular50[@]}") ;;
+                "${GROUP_vemcg[@]}" "${GROUP_circular50[@]}" "${GROUP_three_d[@]}") ;;
     -h|--help) sed -n '2,/^[^#]/p' "$0" | grep '^#'; exit 0 ;;
     *) names=("$arg") ;;
   esac

@@ -180,6 +180,250 @@ def test_hydrostatic_box_load_is_the_weight(hydro3d):
     assert np.abs(ds.moment_z.values).max() < 1e-6 * weight * x_c
 
 
+def test_still_cylinder_tank(tmp_path):
+    # the horizontal cylinder (R = 0.15 m = 7.5 dp, 4 spacings between its flat end walls)
+    # half full, at rest: over 0.3 s its load on the tank (rings and end walls) is the
+    # weight of the liquid within 1 % (measured 0.1 %), nothing is lost, and the settling
+    # of the coarse lattice into the curved wall stays slow: kinetic energy below 1e-2 of
+    # M g H (measured 1e-3). (The lowest-point pressure at this resolution reads +27 %
+    # while the lattice settles; the pressure profile is checked in the box.)
+    from parsph.config import case_from_dict
+    raw = {"time": {"t_end": 0.3}, "output": {"timeseries_every": 0.02},
+           "particles": {"dp": 0.02, "hdp": 1.5},
+           "tank": {"shape": "cylinder", "radius": 0.15, "centre": [0.0, 0.15],
+                    "breadth": 0.08, "y_front": 0.0, "wall_layers": 3},
+           "fluid": {"depth": 0.15}}
+    case = case_from_dict(raw, str(RUNS))
+    Run(case, tmp_path / "out", echo=False).run()
+    ds = open_run(tmp_path / "out")
+    d = derive(case)
+    late = ds.time.values >= 0.15 - 1e-9
+    M = float(ds.mass[0])
+    weight = M * d.g_abs
+    fz = float(ds.force_z.values[late].mean())
+    print(f"\nstill cylinder: {int(ds.n_fluid[0])} fluid particles, force_z = {fz:.4f} N "
+          f"(weight {weight:.4f} N), max E_k / (M g H) = "
+          f"{float(ds.kinetic_energy.max()) / (weight * 0.15):.2e}")
+    assert fz == pytest.approx(-weight, rel=0.01)
+    assert np.abs(ds.force_x.values[late]).max() < 0.01 * weight
+    assert np.abs(ds.force_y.values).max() < 1e-6 * weight       # symmetric in y
+    assert float(ds.kinetic_energy.max()) < 1e-2 * weight * 0.15
+    assert np.all(ds.n_lost.values == 0) and np.all(ds.mass.values == ds.mass.values[0])
+
+
+# ------------------------------------------------------------------------------------
+# The schemes' corrections in 3-D (twins of tests/test_scheme_kernels.py)
+# ------------------------------------------------------------------------------------
+
+def make_solver_3d(pos, rho, extra=()):
+    """A solver over given fluid particles in vacuum, with the constants of hydrostatic3d
+    (gravity off, c0 given)."""
+    from parsph.integrator import Solver
+    from parsph.neighbors import CellGrid
+    from parsph.parallel import SerialDomain
+    from parsph.particles import ParticleSet
+    from parsph.rigid_motion import RigidMotion
+    case = load_case(HYDRO3D, ["physics.gravity=[0.0, 0.0, 0.0]", "physics.sound_speed=10.0",
+                               *extra])
+    d = derive(case)
+    n = len(pos)
+    ps = ParticleSet(gid=np.arange(n, dtype=np.int64), kind=np.full(n, FLUID, np.int8),
+                     pos=pos.copy(), vel=np.zeros((n, 3)), rho=rho, mass=np.full(n, d.mass),
+                     psi=np.zeros(n), pos_ref=pos.copy(), normal_ref=np.zeros((n, 3)))
+    margin = 1.0 + 4 * d.cell_size
+    grid = CellGrid.covering(pos.min(axis=0) - margin, pos.max(axis=0) + margin, d.cell_size)
+    s = Solver(case, d, ps, RigidMotion(3, (0.0, 0.0, 0.0)), SerialDomain(grid))
+    s.preinteraction()
+    return s
+
+
+@pytest.fixture(scope="module")
+def vacuum_cube():
+    """A 9 x 8 x 7 fluid block in vacuum (six free faces, edges and corners), densities
+    +-0.5 %, and a three-particle splash far away."""
+    dp = 0.02
+    c = [(np.arange(k) + 0.5) * dp for k in (9, 8, 7)]
+    X, Y, Z = np.meshgrid(*c, indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel(), Z.ravel()])
+    splash = np.array([[2.0, 2.0, 2.0], [2.0 + dp, 2.0, 2.0], [2.0, 2.0 + dp, 2.0]])
+    pos = np.concatenate([pts, splash])
+    rng = np.random.default_rng(7)
+    rho = 1000.0 * (1.0 + rng.uniform(-5e-3, 5e-3, len(pos)))
+    return make_solver_3d(pos, rho, ['scheme.divergence="vem+"', "scheme.vcs=true"])
+
+
+def test_vcs_shift_of_linear_pressure_is_exact_3d(vacuum_cube):
+    # §7.4 with the 3x3 L: the L-corrected gradient of a linear p is exact on every
+    # non-splash particle, faces, edges and corners included (bound 1e-9 relative);
+    # without L the free surface misses by O(1); splash particles are not shifted
+    s = vacuum_cube
+    p = s.p
+    assert {SPLASH, FREE_SURFACE, SURFACE_VICINITY, INNER} <= set(np.unique(p.cat))
+    g = np.array([2.0e5, -1.2e5, 0.7e5])                 # Pa/m
+    p.p_vcs[:] = 3.0e3 + p.pos @ g
+    s.corrective_terms(False, p.p_corr, False, True, s.dt)
+    shift = p.shift.copy()
+    live = p.cat != SPLASH
+    expect = -(s.dt ** 2 / p.rho[live])[:, None] * g
+    assert np.abs(expect).max() < 0.2 * s.kc.shift_cap
+    err = np.abs(shift[live] - expect).max() / np.abs(expect).max()
+    print(f"\n3-D VCS shift, linear p: max rel error {err:.2e} over {live.sum()} particles")
+    assert err < 1e-9
+    assert np.all(shift[~live] == 0.0)
+    corr = p.corr.copy()
+    p.corr[:] = np.eye(3).ravel()
+    s.corrective_terms(False, p.p_corr, False, True, s.dt)
+    p.corr[:] = corr
+    surf = live & (p.cat == FREE_SURFACE)
+    assert surf.sum() >= 100
+    raw_err = np.abs(p.shift[surf] - expect[surf[live]]).max() / np.abs(expect).max()
+    assert raw_err > 0.1
+
+
+def test_vem_plus_corrected_gradient_is_exact_3d(vacuum_cube):
+    # scheme.vem_plus_gradient = "corrected": a = -(1/rho) L sum V (P_j - P_i) grad W is
+    # -grad P / rho for a linear P (1e-9 relative), and 0 for a constant P
+    s = vacuum_cube
+    p = s.p
+    g = np.array([-3.0e4, 1.0e4, 2.0e4])
+    p.p_corr[:] = 500.0 + p.pos @ g
+    s.corrective_terms(True, p.p_corr, True, False, s.dt)
+    live = p.cat != SPLASH
+    expect = -g[None, :] / p.rho[live][:, None]
+    err = np.abs(p.acc_vem[live] - expect).max() / np.abs(expect).max()
+    assert err < 1e-9, err
+    p.p_corr[:] = 500.0
+    s.corrective_terms(True, p.p_corr, True, False, s.dt)
+    assert np.abs(p.acc_vem).max() < 1e-9 * np.abs(expect).max()
+
+
+def test_ops_free_surface_shift_is_tangential_3d(monkeypatch):
+    # the 3-D twin of test_schemes' OPS test: a small 3-D dam break for 150 steps; every
+    # free-surface shift is tangential to the surface (|dr . n| <= 1e-12 |dr| + 1e-20 m),
+    # on the top (n ~ +z) and on the free front face (n ~ +x) alike, and shifts happen
+    from parsph.config import case_from_dict
+    raw = {"particles": {"dp": 0.02, "hdp": 1.5},
+           "tank": {"shape": "box", "length": 0.4, "breadth": 0.1, "height": 0.3,
+                    "x_left": 0.0, "y_front": 0.0, "wall_layers": 3},
+           "fluid": {"fill": "column", "column_width": 0.16, "depth": 0.2},
+           "scheme": {"shifting": "ops"}}
+    s = build_solver(case_from_dict(raw, str(RUNS)))
+    real = s.k.ops_shift
+    rec = []
+
+    def recording(pos, rho, mass, kind, cat, normal, ops_dt, *rest):
+        real(pos, rho, mass, kind, cat, normal, ops_dt, *rest)
+        fs = (kind == FLUID) & (cat == FREE_SURFACE)
+        rec.append((normal[fs].copy(), rest[-1][fs].copy()))
+
+    monkeypatch.setattr(s.k, "ops_shift", recording)
+    for _ in range(150):
+        s.step()
+    n = np.concatenate([r[0] for r in rec])
+    dr = np.concatenate([r[1] for r in rec])
+    mag = np.sqrt((dr * dr).sum(axis=1))
+    along = np.abs((dr * n).sum(axis=1))
+    print(f"\n3-D OPS: {len(n)} free-surface particle-steps, {int((mag > 0).sum())} "
+          f"shifted, max |dr| {mag.max():.2e} m, max |dr.n| {along.max():.1e} m")
+    assert np.all(along <= 1e-12 * mag + 1e-20)
+    moved = mag > 0
+    assert moved.sum() > 0.3 * len(n)
+    assert np.any(moved & (n[:, 2] > 0.9)) and np.any(moved & (n[:, 0] > 0.9))
+
+
+# ------------------------------------------------------------------------------------
+# Sloshing modes of a box, and a thin box against the 2-D tank of its section
+# ------------------------------------------------------------------------------------
+
+def zero_crossings(t, y):
+    i = np.flatnonzero(np.sign(y[1:]) != np.sign(y[:-1]))
+    return t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
+
+
+@pytest.mark.parametrize("mode, breadth, t_end", [((1, 0), 0.5, 5.6), ((1, 1), 1.0, 4.7)])
+def test_box_standing_wave_frequency(tmp_path, mode, breadth, t_end):
+    # the linear mode (m, n) of box_standing_wave.toml started from a flat surface, in the
+    # 1 x 0.5 m box for (1, 0) and a 1 x 1 m box for the diagonal (1, 1) (there k H = 2.2,
+    # 28 spacings per wavelength): the period between crossings of the still level in the
+    # same direction, against omega^2 = g k tanh(k H), k = pi sqrt((m/L)^2 + (n/B)^2),
+    # within 2 %. Measured: (1, 0) -1.0 %, (1, 1) +1.1 % over the first full period; over
+    # two, -0.3 % and +1.4 % (the diagonal mode's half periods alternate by +-4 %).
+    case = load_case(WAVE3D, [f"fluid.mode=[{mode[0]:.1f}, {mode[1]:.1f}]",
+                              f"tank.breadth={breadth}", f"time.t_end={t_end}"])
+    out = tmp_path / "out"
+    Run(case, out, echo=False).run()
+    ds = open_run(out)
+    d = derive(case)
+    L, B = d.tank_extent[0], d.tank_extent[1]
+    H, g = case.fluid.depth, d.g_abs
+    k = math.pi * math.hypot(mode[0] / L, mode[1] / B)
+    period = 2 * math.pi / math.sqrt(g * k * math.tanh(k * H))
+    gauge = "left" if mode == (1, 0) else "diagonal"    # (0.1, 0.25) / (0.25, 0.125) m
+    t = ds.time.values
+    eta = ds[f"elevation_{gauge}"].values
+    eta = eta - eta[0]      # the still level as the gauge reads it (flat start)
+    crossings = zero_crossings(t[t > 0.1 * period], eta[t > 0.1 * period])
+    assert len(crossings) >= 3, crossings
+    measured = float(np.mean(crossings[2:] - crossings[:-2]))
+    print(f"\nbox mode {mode}: period {measured:.4f} s, linear theory {period:.4f} s "
+          f"({100 * (measured / period - 1):+.2f} %)")
+    assert measured == pytest.approx(period, rel=0.02)
+
+
+def thin_box_and_its_section():
+    """A 0.3 m long, 0.2 m deep sloshing tank swayed near its first mode: in 2-D, and as a
+    3-D box four spacings broad whose side walls y = 0, B only slide (inviscid dummy
+    walls: free slip). Returns the two cases."""
+    from parsph.config import case_from_dict
+    common = {
+        "time": {"t_end": 1.0}, "output": {"timeseries_every": 0.01, "fields_every": 0.0},
+        "particles": {"dp": 0.02, "hdp": 1.5},
+        "fluid": {"depth": 0.2},
+        "motion": {"sway": {"amplitude": 0.005, "period": 0.7}},
+    }
+    tank = {"length": 0.3, "height": 0.24, "x_left": 0.0, "closed_top": False,
+            "wall_layers": 3}
+    two = dict(common, tank=dict(tank, shape="rectangular"),
+               probes=[{"name": "wall", "x": 0.0, "z": 0.1}])
+    three = dict(common, tank=dict(tank, shape="box", breadth=0.08, y_front=0.0),
+                 probes=[{"name": "wall", "x": 0.0, "y": 0.04, "z": 0.1}])
+    return case_from_dict(two, str(RUNS)), case_from_dict(three, str(RUNS))
+
+
+def test_thin_box_follows_the_2d_tank(tmp_path):
+    # over 1.4 sway periods the liquid's centre of gravity and the pressure on the left
+    # wall of the thin box follow the 2-D run: cog_x within 10 % of the 2-D swing (its
+    # largest excursion from the start; measured 7.9 %, the 3-D swing lagging at the end),
+    # the wall pressure within 3 % of rho0 g H after the start-up (measured 0.9 %)
+    two, three = thin_box_and_its_section()
+    runs = {}
+    for name, case in (("2d", two), ("3d", three)):
+        Run(case, tmp_path / name, echo=False).run()
+        runs[name] = open_run(tmp_path / name)
+    a, b = runs["2d"], runs["3d"]
+    t = a.time.values                 # the rows fall at the first step past each 0.01 s:
+
+    def on_2d_rows(ds, name):         # the 3-D run's values at the 2-D run's row times
+        return np.interp(t, ds.time.values, ds[name].values)
+
+    x2, x3 = a.cog_x.values - a.cog_x.values[0], on_2d_rows(b, "cog_x") - b.cog_x.values[0]
+    swing = np.abs(x2).max()
+    dev = np.abs(x3 - x2)
+    p_ref = 1000.0 * 9.81 * 0.2
+    # the sway starts impulsively (its velocity jumps at t = 0): the acoustic pressure wave
+    # it sends, rho0 c0 du ~ 900 Pa, rings differently at a probe in 2-D and in 3-D
+    # (measured 946 vs 582 Pa at t = 0.04 s) and has decayed by t = 0.2 s; the sloshing
+    # pressures are compared after it
+    late = t >= 0.2
+    dp_wall = np.abs(on_2d_rows(b, "pressure_wall") - a.pressure_wall.values)[late]
+    print(f"\nthin box vs 2-D: cog_x swing {swing * 1e3:.3f} mm, max deviation "
+          f"{dev.max() * 1e3:.3f} mm ({100 * dev.max() / swing:.1f} %); wall pressure max "
+          f"deviation {dp_wall.max():.1f} Pa ({100 * dp_wall.max() / p_ref:.2f} % of rho0 g H)")
+    assert swing > 1e-3                  # it really sloshes (millimetres)
+    assert dev.max() < 0.10 * swing
+    assert dp_wall.max() < 0.03 * p_ref
+
+
 # ------------------------------------------------------------------------------------
 # Rank-count invariance and exact restart of a moving 3-D tank, every scheme on
 # ------------------------------------------------------------------------------------

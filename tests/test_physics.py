@@ -101,6 +101,22 @@ def test_hydrostatic_probe_pressures(hydro):
     assert p_mid == pytest.approx(rho0 * g * (H - z_mid), rel=0.02)
 
 
+def test_hydrostatic_load_is_the_weight(hydro):
+    # the force of the liquid on the tank walls (per metre of span) is its weight within
+    # 1 % (the reaction to the fluid-wall pressure exchange; fluid-fluid forces cancel in
+    # pairs), the horizontal force vanishes by symmetry, and the moment about the pivot
+    # (the origin, the tank's lower left corner) is the weight's at the centre x = 0.5 m
+    case, d, s, ds, rec = hydro
+    late = ds.time.values >= 0.8 - 1e-9
+    weight = float(ds.mass[0]) * d.g_abs
+    fz = float(ds.force_z.values[late].mean())
+    print(f"\nhydrostatic: force_z = {fz:.3f} N/m, weight {weight:.3f} N/m "
+          f"({100 * (-fz / weight - 1):+.3f} %)")
+    assert fz == pytest.approx(-weight, rel=0.01)
+    assert np.abs(ds.force_x.values).max() < 1e-6 * weight
+    assert float(ds.moment_y.values[late].mean()) == pytest.approx(0.5 * weight, rel=0.01)
+
+
 def test_hydrostatic_mass_and_volume(hydro):
     case, d, s, ds, rec = hydro
     n0 = int(ds.n_fluid[0])

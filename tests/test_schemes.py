@@ -24,7 +24,6 @@ import numba
 import numpy as np
 import pytest
 
-import parsph.integrator
 from parsph.analysis import open_run
 from parsph.config import load_case
 from parsph.kernels import FLUID, WALL
@@ -327,7 +326,7 @@ def test_ops_free_surface_shift_is_tangential(monkeypatch, one_thread):
     # within 1e-20 m; max |dr.n| 1.4e-20 m, on a large shift, within 1e-12 |dr|.
     case = load_case(RUNS / "dambreak.toml", ["particles.dp=0.05", 'scheme.shifting="ops"'])
     s = build_solver(case)
-    real = parsph.integrator.ops_shift
+    real = s.k.ops_shift
     rec = []
 
     def recording(pos, rho, mass, kind, cat, normal, ops_dt, *rest):
@@ -337,7 +336,7 @@ def test_ops_free_surface_shift_is_tangential(monkeypatch, one_thread):
         inner = (kind == FLUID) & (cat == 3)
         rec.append((normal[fs].copy(), shift[fs].copy(), shift[inner].copy()))
 
-    monkeypatch.setattr(parsph.integrator, "ops_shift", recording)
+    monkeypatch.setattr(s.k, "ops_shift", recording)
     for _ in range(400):
         s.step()
     assert len(rec) == 400

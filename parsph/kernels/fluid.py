@@ -15,7 +15,7 @@ from numba import prange
 
 from . import FLUID, INNER, WALL
 from .eos import root_minus_one
-from .space import dot, load, separation, store
+from .space import FLUID_OR_WALL, WALL_ONLY, dot, load, pair, separation, store
 from .wendland import wendland_f, wendland_w
 
 
@@ -137,13 +137,11 @@ def build(dim):
             ap = 0.0
             vdt = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 r = math.sqrt(r2)
                 inv_r = 1.0 / r
                 fr = wendland_f(r, kc.inv_h, kc.f_coef)
@@ -243,11 +241,9 @@ def build(dim):
             my = 0.0
             mz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
-                if kind[j] != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         WALL_ONLY, dim)
+                if j < 0:
                     continue
                 r = math.sqrt(r2)
                 inv_r = 1.0 / r

@@ -33,7 +33,7 @@ import numba
 from numba import prange
 
 from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
-from .space import dot, load, separation, store
+from .space import FLUID_ONLY, FLUID_OR_WALL, dot, load, pair, separation, store
 from .wendland import wendland_f, wendland_w
 
 
@@ -86,13 +86,11 @@ def build(dim):
             pa1 = 0.0
             pa2 = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 if kj == FLUID:
                     uxj, uyj, uzj = load(vel, j, dim)
@@ -176,11 +174,11 @@ def build(dim):
             xi, yi, zi = load(pos, i, dim)
             for k in range(nb_start[i], nb_start[i + 1]):
                 coef[k] = 0.0
-                j = nb_index[k]
-                if not fluid_i or kind[j] != FLUID:
+                if not fluid_i:
                     continue
-                r2 = separation(pos, xi, yi, zi, j, dim)[3]
-                if r2 > kc.support2 or r2 < 1e-18:
+                j, _, _, _, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                      FLUID_ONLY, dim)
+                if j < 0:
                     continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 rs = rho[i] + rho[j]
@@ -217,13 +215,11 @@ def build(dim):
             gz = 0.0
             pi = p[i]
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 c = mass[j] / rho[j] * (pi + (p[j] if kj == FLUID else 0.0)) * fr
                 gx += c * dx
@@ -243,13 +239,11 @@ def build(dim):
             s = 0.0
             gxi, gyi, gzi = load(g, i, dim)
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 if kj == FLUID:
                     gx, gy, gz = load(g, j, dim)

@@ -22,8 +22,8 @@ from types import SimpleNamespace
 import numba
 from numba import prange
 
-from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
-from .space import dot, load, separation, store
+from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL_VICINITY
+from .space import FLUID_OR_WALL, dot, load, pair, store
 from .wendland import wendland_f, wendland_w
 
 C_AD = 0.1
@@ -54,13 +54,11 @@ def build(dim):
             best = 1e300
             phi = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 r = math.sqrt(r2)
                 q = wendland_w(r, kc.inv_h, kc.w_a) / kc.w_dp
                 q2 = q * q

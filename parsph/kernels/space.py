@@ -62,3 +62,31 @@ def apply_matrix(m, i, x, y, z, dim):
                 m[i, 3] * x + m[i, 4] * y + m[i, 5] * z,
                 m[i, 6] * x + m[i, 7] * y + m[i, 8] * z)
     return m[i, 0] * x + m[i, 1] * z, 0.0, m[i, 2] * x + m[i, 3] * z
+
+
+# which neighbours a pair loop takes (the `accept` argument of `pair`)
+FLUID_OR_WALL = 0
+FLUID_ONLY = 1
+WALL_ONLY = 2
+
+
+@numba.njit(cache=True, inline="always")
+def pair(pos, kind, nb_index, k, xi, yi, zi, support2, accept, dim):
+    """The neighbour-pair prologue of the pair loops, for entry k of i's neighbour list:
+    (j, dx, dy, dz, r^2) with r_i - r_j = (dx, dy, dz), and j = -1 when the neighbour is not
+    of the accepted kind (FLUID_OR_WALL, FLUID_ONLY, WALL_ONLY), lies beyond the support
+    (r^2 > support2) or on top of i (r^2 < 1e-18)."""
+    j = nb_index[k]
+    kj = kind[j]
+    if accept == FLUID_ONLY:
+        wanted = kj == FLUID
+    elif accept == WALL_ONLY:
+        wanted = kj == WALL
+    else:
+        wanted = kj == FLUID or kj == WALL
+    if not wanted:
+        return -1, 0.0, 0.0, 0.0, 0.0
+    dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
+    if r2 > support2 or r2 < 1e-18:
+        return -1, dx, dy, dz, r2
+    return j, dx, dy, dz, r2

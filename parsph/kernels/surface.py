@@ -14,7 +14,7 @@ import numba
 from numba import prange
 
 from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
-from .space import apply_matrix, dot, load, separation, store
+from .space import FLUID_ONLY, FLUID_OR_WALL, apply_matrix, dot, load, pair, separation, store
 from .wendland import wendland_f, wendland_w
 
 COS45 = math.sqrt(0.5)
@@ -100,13 +100,11 @@ def build(dim):
             ks = 0.0
             dv = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 r = math.sqrt(r2)
                 w = wendland_w(r, kc.inv_h, kc.w_a)
                 fr = wendland_f(r, kc.inv_h, kc.f_coef)
@@ -165,12 +163,9 @@ def build(dim):
             gy = 0.0
             gz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
-                kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
                     continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 s = (conc[j] - ci) * mass[j] / rho[j] * fr
@@ -200,11 +195,9 @@ def build(dim):
             ty = yi + h * ny
             tz = zi + h * nz
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
-                if kind[j] != FLUID:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_ONLY, dim)
+                if j < 0:
                     continue
                 r = math.sqrt(r2)
                 # the neighbour's offset r_j - r_i = -(dx, dy, dz)

@@ -22,8 +22,8 @@ from types import SimpleNamespace
 import numba
 from numba import prange
 
-from . import FLUID, INNER, SPLASH, WALL
-from .space import apply_matrix, dot, load, separation, store
+from . import FLUID, INNER, SPLASH
+from .space import FLUID_OR_WALL, apply_matrix, dot, load, pair, store
 from .wendland import wendland_f
 
 
@@ -50,13 +50,11 @@ def build(dim):
             gy = 0.0
             gz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j = nb_index[k]
+                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                         FLUID_OR_WALL, dim)
+                if j < 0:
+                    continue
                 kj = kind[j]
-                if kj != FLUID and kj != WALL:
-                    continue
-                dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-                if r2 > kc.support2 or r2 < 1e-18:
-                    continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 vj = mass[j] / rho[j]
                 if with_vem and kj == FLUID:
