@@ -263,7 +263,7 @@ def rotating():
     max_angle = 0.0
     while s.step_count < N_ROT_STEPS:
         s.step()
-        max_angle = max(max_angle, abs(s.motion.angle(s.time)[0]))
+        max_angle = max(max_angle, abs(s.motion.angles(s.time)["y"][0]))
         if s.step_count % 50 == 0 or s.step_count == N_ROT_STEPS:
             p = s.p
             w = p.kind == WALL

@@ -72,14 +72,22 @@ def small_disk(tmp_path):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """runs/demo.toml to t = 0.1 s in one go on one rank, with the full-disk tests'
-    checkpoint schedule: what every interrupted and continued run below must equal."""
-    base = tmp_path_factory.mktemp("reference")
-    out = base / "out"
-    code, job = run_to_end(1, base, out, "run", DEMO, "-o", out, "--t-end", "0.1",
-                           *sets(QUIET + FULL_DISK))
-    assert code == 0, job.stderr()
-    return out
+    """reference(extra): runs/demo.toml with the overrides `extra` to t = 0.1 s in one go
+    on one rank, with the full-disk tests' checkpoint schedule: what every interrupted and
+    continued run below must equal (made once per `extra`)."""
+    made = {}
+
+    def get(extra):
+        key = tuple(extra)
+        if key not in made:
+            base = tmp_path_factory.mktemp("reference")
+            out = base / "out"
+            code, job = run_to_end(1, base, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+                                   *sets(QUIET + FULL_DISK + list(extra)))
+            assert code == 0, job.stderr()
+            made[key] = out
+        return made[key]
+    return get
 
 
 # ------------------------------------------------------------------------------------------
@@ -89,10 +97,13 @@ def reference(tmp_path_factory):
 # the room the time-series writer asks for before a row, and what a checkpoint takes (the
 # size of the first one: a checkpoint file is as large as the space reserved for it)
 ROW_ROOM = room_for_a_row(len(timeseries_variables(load_case(DEMO))))
+# the checkpoint case needs a checkpoint larger than the room of a row (the demo's own, 3008
+# particles, is 0.40 MB against 0.41 MB): the demo at dp = 5 mm (6,750 particles)
+FINER = ["particles.dp=0.005"]
 FULL_DISK_CASES = {
     # what fills the disk: (overrides, bytes left free once the first checkpoint is written,
     # given that checkpoint's size; the file that cannot be written)
-    "checkpoint": ([], lambda ckpt: (ckpt + ROW_ROOM) // 2, r"checkpoints/ckpt_\d{9}\.h5"),
+    "checkpoint": (FINER, lambda ckpt: (ckpt + ROW_ROOM) // 2, r"checkpoints/ckpt_\d{9}\.h5"),
     "timeseries": ([], lambda ckpt: ROW_ROOM // 2, r"timeseries\.h5"),
     "fields": (["output.timeseries_every=1.0", "output.fields_every=0.005"],
                lambda ckpt: 100_000, r"fields/fields_\d{6}\.h5"),
@@ -131,9 +142,10 @@ def test_a_full_disk_stops_every_rank_cleanly(what, n, small_disk, tmp_path, ref
     filler.unlink()
     code, job = run_to_end(n, tmp_path, out, "restart", out)
     assert code == 0, job.stderr()
-    assert_identical(reference, out)
+    same = reference(FINER if what == "checkpoint" else [])
+    assert_identical(same, out)
     if what != "fields":
-        assert_timeseries_match(reference, out)
+        assert_timeseries_match(same, out)
 
 
 # ------------------------------------------------------------------------------------------
@@ -287,8 +299,8 @@ def test_a_damaged_timeseries_is_rebuilt_from_its_rows(damage, stopped_run, tmp_
         del f.attrs["variables" if "variables" in damage else "format"]
     code, job = restart(tmp_path, out)
     assert code == 0, job.stderr()
-    assert_identical(reference, out)
-    assert_timeseries_match(reference, out)
+    assert_identical(reference([]), out)
+    assert_timeseries_match(reference([]), out)
 
 
 @pytest.mark.parametrize("damage", ["missing", "unreadable", "too short"])
@@ -310,10 +322,10 @@ def test_a_lost_timeseries_says_how_to_continue(damage, stopped_run, tmp_path, r
     one_error_line(job, "timeseries.h5", f"parsph restart {out} --new-timeseries")
     code, job = restart(tmp_path, out, "--new-timeseries")
     assert code == 0, job.stderr()
-    assert_identical(reference, out)
+    assert_identical(reference([]), out)
     kept = list(out.glob("timeseries.h5.before-step-250"))
     assert len(kept) == (0 if damage == "missing" else 1)
-    ref, new = open_run(reference), open_run(out)
+    ref, new = open_run(reference([])), open_run(out)
     t_ckpt = checkpoint_header(out / "checkpoints" / "ckpt_000000250.h5")["time"]
     later = ref.time.values > t_ckpt
     assert np.array_equal(new.time.values, ref.time.values[later])
