@@ -183,9 +183,9 @@ def test_hydrostatic_box_load_is_the_weight(hydro3d):
 def test_still_cylinder_tank(tmp_path):
     # the horizontal cylinder (R = 0.15 m = 7.5 dp, 4 spacings between its flat end walls)
     # half full, at rest: over 0.3 s its load on the tank (rings and end walls) is the
-    # weight of the liquid within 1 % (measured 0.1 %), nothing is lost, and the settling
+    # weight of the liquid within 1 % (measured 0.08 %), nothing is lost, and the settling
     # of the coarse lattice into the curved wall stays slow: kinetic energy below 1e-2 of
-    # M g H (measured 1e-3). (The lowest-point pressure at this resolution reads +27 %
+    # M g H (measured 4.1e-3). (The lowest-point pressure at this resolution reads +27 %
     # while the lattice settles; the pressure profile is checked in the box.)
     from parsph.config import case_from_dict
     raw = {"time": {"t_end": 0.3}, "output": {"timeseries_every": 0.02},
