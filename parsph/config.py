@@ -14,6 +14,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .geometry3d import whole_count
+
 
 class CaseError(ValueError):
     """A user mistake in a case file or an override: printed as one line, exit code 2."""
@@ -725,11 +727,12 @@ def lattice_extent(case: Case) -> tuple:
     """The interior (length[, breadth], height) of a rectangular tank or box as the wall
     lattice builds it: each dimension rounded to a whole number of particle spacings (at
     least one), so that the walls meet at the edges and corners without a hole. For round
-    tanks the breadth (cylinder) alone is rounded; () for the 2-D circle."""
+    tanks the breadth (cylinder) alone is rounded; () for the 2-D circle. The rule is
+    parsph.geometry3d.whole_count (an exact half to the even count)."""
     tk, dp = case.tank, case.particles.dp
 
     def rounded(value):
-        used = max(1, round(value / dp)) * dp
+        used = whole_count(value, dp) * dp
         return value if abs(used - value) <= 1e-9 * value else used
 
     if tk.shape == "rectangular":

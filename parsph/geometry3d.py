@@ -21,7 +21,7 @@ from parsph.geometry import (_TOL, _centres, _count, _finite, _layers, _ordered,
 
 __all__ = [
     "box_tank_walls", "cylinder_tank_walls", "obstacle_box_walls", "fill_box",
-    "fill_cylinder", "remove_inside", "whole_spacings", "rounding_report",
+    "fill_cylinder", "remove_inside", "whole_count",
     "box_mode_omega", "box_mode_velocity",
 ]
 
@@ -63,9 +63,11 @@ def _whole(name: str, length: float, dp: float) -> int:
     return n
 
 
-def _round_count(length: float, dp: float) -> int:
-    """Nearest whole number of spacings (halves round up), at least 1."""
-    return max(1, math.floor(length / dp + 0.5 + _TOL))
+def whole_count(length: float, dp: float) -> int:
+    """The nearest whole number of spacings dp in ``length``, at least 1, an exact half
+    going to the even count (Python's round): the rule that rounds tank dimensions
+    (parsph.config.lattice_extent) and obstacles."""
+    return max(1, round(length / dp))
 
 
 def _grid3(xs, ys, zs) -> np.ndarray:
@@ -210,7 +212,7 @@ def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
     n, start = [], np.empty(3)
     for d in range(3):
         length = hi[d] - lo[d]
-        nd = _round_count(length, dp)
+        nd = whole_count(length, dp)
         whole = abs(length / dp - nd) <= _WHOLE_TOL * (length / dp)
         start[d] = lo[d] if (whole or (d == 2 and resting)) else \
             0.5 * (lo[d] + hi[d]) - 0.5 * nd * dp
@@ -292,23 +294,6 @@ def remove_inside(points, lo, hi, margin):
         raise ValueError(f"margin must be >= 0, got {margin}")
     inside = np.all((p > lo - margin) & (p < hi + margin), axis=1)
     return np.ascontiguousarray(p[~inside], dtype=np.float64)
-
-
-def whole_spacings(value, dp):
-    """(n, n dp), n = max(1, round(value / dp)) (halves up): a dimension (m) rounded
-    to whole spacings, e.g. 0.062 m at dp = 0.004 m gives (16, 0.064)."""
-    value = _positive("value", value)
-    dp = _positive("dp", dp)
-    n = _round_count(value, dp)
-    return n, n * dp
-
-
-def rounding_report(name, value, dp):
-    """(rounded, relative change) for dimension ``name``: whole_spacings(value, dp)[1]
-    and (rounded - value) / value.  ValueError names ``name`` if value <= 0."""
-    value = _positive(str(name), value)
-    rounded = whole_spacings(value, dp)[1]
-    return rounded, (rounded - value) / value
 
 
 # --------------------------------------------------------------------------- #

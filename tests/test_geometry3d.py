@@ -417,18 +417,14 @@ def test_remove_inside_rule_and_errors():
 
 
 # ------------------------------------------------------------------- rounding
-def test_whole_spacings_and_report():
-    assert g3.whole_spacings(0.062, 0.004) == (16, pytest.approx(0.064))
-    assert g3.whole_spacings(0.9, 0.004)[0] == 225
-    assert g3.whole_spacings(0.0601, 0.004)[0] == 15
-    assert g3.whole_spacings(0.001, 0.004) == (1, 0.004)
-    rounded, rel = g3.rounding_report("breadth", 0.062, 0.004)
-    assert rounded == pytest.approx(0.064) and rel == pytest.approx(0.002 / 0.062)
-    assert g3.rounding_report("length", 0.9, 0.004)[1] == pytest.approx(0.0, abs=1e-12)
-    with pytest.raises(ValueError, match="breadth"):
-        g3.rounding_report("breadth", -1.0, 0.004)
-    with pytest.raises(ValueError, match="dp"):
-        g3.whole_spacings(1.0, 0.0)
+def test_whole_count():
+    # the nearest whole number of spacings, an exact half to the even count, at least one
+    assert g3.whole_count(0.062, 0.004) == 16          # 15.5 -> 16
+    assert g3.whole_count(0.9, 0.004) == 225
+    assert g3.whole_count(0.9, 0.008) == 112           # 112.5 -> 112
+    assert g3.whole_count(3.22, 0.04) == 80            # 80.5 -> 80
+    assert g3.whole_count(0.0601, 0.004) == 15
+    assert g3.whole_count(0.001, 0.004) == 1
 
 
 # ------------------------------------------------------------- box modes
