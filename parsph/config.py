@@ -404,11 +404,12 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
         if k not in {f.name for f in dataclasses.fields(Case)} or k == "source_dir":
             raise CaseError(f"{k}: unknown section")
     case = Case(**sections, source_dir=str(source_dir))
-    table = case.motion.roll_table
-    if table.file and not Path(table.file).is_absolute():   # resolved once, at load
-        case = dataclasses.replace(case, motion=dataclasses.replace(
-            case.motion, roll_table=dataclasses.replace(
-                table, file=str((Path(source_dir) / table.file).resolve()))))
+    for key in TABLE_KEYS:          # motion tables: resolved once, at load
+        table = getattr(case.motion, key)
+        if table.file and not Path(table.file).is_absolute():
+            case = dataclasses.replace(case, motion=dataclasses.replace(
+                case.motion, **{key: dataclasses.replace(
+                    table, file=str((Path(source_dir) / table.file).resolve()))}))
     if math.isnan(case.tank.x_left):   # default: centred on x = 0, written out explicitly
         case = dataclasses.replace(case, tank=dataclasses.replace(
             case.tank, x_left=-0.5 * case.tank.length))
@@ -426,6 +427,7 @@ def case_dim(case: Case) -> int:
     return 3 if case.tank.shape in ("box", "cylinder") else 2
 
 
+TABLE_KEYS = ("roll_table", "rotation_x_table", "rotation_z_table")
 MOTION_3D_ONLY = ("rotation_x_table", "rotation_x", "rotation_z_table", "rotation_z",
                   "translation_y")
 
@@ -436,7 +438,9 @@ def _resolve_dimension(case: Case, raw: dict) -> Case:
     key."""
     dim = case_dim(case)
     ph, m, tk = case.physics, case.motion, case.tank
-    given = lambda section, key: key in (raw.get(section) or {})   # noqa: E731
+    def given(section, key):
+        return key in (raw.get(section) or {})
+
     if dim == 3 and not given("physics", "gravity"):
         ph = dataclasses.replace(ph, gravity=(0.0, 0.0, -9.81))
     if dim == 3 and not given("motion", "pivot"):
@@ -471,12 +475,6 @@ def _resolve_dimension(case: Case, raw: dict) -> Case:
                             f"got lo = {list(ob.lo)}, hi = {list(ob.hi)}")
     if case.fluid.initial_velocity == "box_mode" and tk.shape != "box":
         raise CaseError("fluid.initial_velocity: 'box_mode' needs tank.shape = 'box'")
-    for key in ("file",):
-        for tname in ("rotation_x_table", "rotation_z_table"):
-            table = getattr(m, tname)
-            if table.file and not Path(table.file).is_absolute():
-                m = dataclasses.replace(m, **{tname: dataclasses.replace(
-                    table, file=str((Path(case.source_dir) / table.file).resolve()))})
     return dataclasses.replace(case, physics=ph, motion=m, tank=tk)
 
 
@@ -760,7 +758,7 @@ def lattice_rounding(case: Case):
 
 def motion_is_moving(case: Case) -> bool:
     m = case.motion
-    tables = (m.roll_table, m.rotation_x_table, m.rotation_z_table)
+    tables = [getattr(m, key) for key in TABLE_KEYS]
     harmonics = (m.roll, m.sway, m.heave, m.rotation_x, m.rotation_z, m.translation_y)
     return any(t.file for t in tables) or any(h.amplitude != 0 for h in harmonics)
 

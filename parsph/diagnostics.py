@@ -116,11 +116,11 @@ class Diagnostics:
             [f.sum(), inner.sum(), surf.sum()], dtype=np.int64)))
         div2 = divu * divu
         (mass, volume, ks_sum, e_pot, e_kin, div2_all, div2_inner, div2_surf, mx,
-         mz, my) = dom.exact_sums([
+         mz, *my) = dom.exact_sums([
              m, m / rho, p.kernel_sum[own][f][inner] / s.rhoref,
              m * s.d.g_abs * (X[:, -1] - z_ref), 0.5 * (m * (vel * vel).sum(axis=1)),
-             div2, div2[inner], div2[surf], m * X[:, 0], m * X[:, -1],
-             m * X[:, 1] if self.dim == 3 else m[:0]])
+             div2, div2[inner], div2[surf], m * X[:, 0], m * X[:, -1]]
+            + ([m * X[:, 1]] if self.dim == 3 else []))
 
         def rms(total, count):
             return float(np.sqrt(total / count)) if count else np.nan
@@ -137,7 +137,7 @@ class Diagnostics:
             "cog_z": mz / mass if mass else np.nan,
         }
         if self.dim == 3:
-            out["cog_y"] = my / mass if mass else np.nan
+            out["cog_y"] = my[0] / mass if mass else np.nan
         if converged_vem_plus(case):
             out.update(vem_plus_iterations=s.ppe_iterations,
                        vem_plus_iterations_total=s.ppe_iterations_total,

@@ -64,8 +64,6 @@ class Solver:
         self.dim = derived.dim
         self.k = kernel_set(self.dim)
         self.kc = kernel_record(case, derived)
-        self.inv_h, self.w_a, self.f_coef = self.kc.inv_h, self.kc.w_a, self.kc.f_coef
-        self.support2 = self.kc.support2
         sch = case.scheme
         on = {scheme.label for scheme in active_schemes(case)}
         self.hpdc = "HPDC" in on

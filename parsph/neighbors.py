@@ -117,30 +117,20 @@ def row_range(cell_start, ncx, cx, row):
 
 
 @numba.njit(cache=True, inline="always")
-def neighbour_rows(row, shape, dim):
-    """The rows around `row` (its own included) in ascending order, as a 9-tuple padded
-    with -1 (2-D: 3 rows)."""
-    ncy = shape[1]
-    ncz = shape[2]
-    cy = row % ncy
-    cz = row // ncy
-    r = [-1, -1, -1, -1, -1, -1, -1, -1, -1]
-    n = 0
-    for z in range(max(cz - 1, 0), min(cz + 2, ncz)):
-        for y in range(max(cy - 1, 0), min(cy + 2, ncy)):
-            r[n] = z * ncy + y
-            n += 1
-    return r
+def neighbour_row_bounds(cy, cz, shape):
+    """The rows around cell row (cy, cz), as ranges z0 <= z < z1, y0 <= y < y1 of
+    row = z * ncy + y: visited z-major, they come in ascending (cell) order."""
+    return (max(cz - 1, 0), min(cz + 2, shape[2]), max(cy - 1, 0), min(cy + 2, shape[1]))
 
 
 @numba.njit(cache=True, inline="always")
 def cell_of(px, py, pz, origin, inv_cell, shape, dim):
-    """(inside the grid, cx, row) of the point (px, py, pz)."""
+    """(inside the grid, cx, cy, cz) of the point (px, py, pz)."""
     cx = int(math.floor((px - origin[0]) * inv_cell))
     cz = int(math.floor((pz - origin[2]) * inv_cell))
     cy = int(math.floor((py - origin[1]) * inv_cell)) if dim == 3 else 0
     inside = 0 <= cx < shape[0] and 0 <= cy < shape[1] and 0 <= cz < shape[2]
-    return inside, cx, cz * shape[1] + cy
+    return inside, cx, cy, cz
 
 
 @functools.cache
@@ -153,15 +143,14 @@ def _scanner(dim):
         cap)."""
         ncx = shape[0]
         ncy = shape[1]
-        ncz = shape[2]
         for i in numba.prange(pos.shape[0]):
             xi, yi, zi = load(pos, i, dim)
             c = 0
             cx = cell_x[i]
-            cy = cell_row[i] % ncy
-            cz = cell_row[i] // ncy
-            for rz in range(max(cz - 1, 0), min(cz + 2, ncz)):
-                for ry in range(max(cy - 1, 0), min(cy + 2, ncy)):
+            z0, z1, y0, y1 = neighbour_row_bounds(cell_row[i] % ncy, cell_row[i] // ncy,
+                                                  shape)
+            for rz in range(z0, z1):
+                for ry in range(y0, y1):
                     j0, j1 = row_range(cell_start, ncx, cx, rz * ncy + ry)
                     for j in range(j0, j1):
                         if separation(pos, xi, yi, zi, j, dim)[3] <= radius2 and j != i:

@@ -90,7 +90,7 @@ class Pairs:
         diff = pos[:, None, :] - pos[None, :, :]          # r_i - r_j
         r2 = (diff ** 2).sum(axis=2)
         live = (p.kind == FLUID) | (p.kind == WALL)
-        nb = (r2 <= s.support2) & (r2 >= 1e-18) & live[None, :] & live[:, None]
+        nb = (r2 <= s.kc.support2) & (r2 >= 1e-18) & live[None, :] & live[:, None]
         self.i, self.j = np.nonzero(nb)
         self.rij = diff[self.i, self.j]
         self.r = np.sqrt(r2[self.i, self.j])

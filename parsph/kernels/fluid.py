@@ -219,6 +219,7 @@ def build(dim):
         (world frame; 2-D: moment[i, 0] is the component about y, (r x F)_y = dz Fx - dx Fz).
         Summed over the fluid it is the force and moment on the tank: in equilibrium the
         weight of the liquid. Viscous terms are left out. Zero for wall particles."""
+        px, py, pz = load(pivot, 0, dim)
         for i in prange(pos.shape[0]):
             store(force, i, 0.0, 0.0, 0.0, dim)
             moment[i, 0] = 0.0
@@ -233,7 +234,6 @@ def build(dim):
             pi_ = press[i]
             tic = pi_ <= 0.0 and cat[i] == INNER
             inv_pb = 1.0 / (pi_ + kc.B)
-            px, py, pz = load(pivot, 0, dim)
             fx = 0.0
             fy = 0.0
             fz = 0.0

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numba
 
-from ..neighbors import cell_of, neighbour_rows, row_range
+from ..neighbors import cell_of, neighbour_row_bounds, row_range
 from . import FLUID, WALL
 from .space import load, separation
 from .wendland import wendland_w
@@ -27,26 +27,25 @@ def build(dim):
         cell counts (length D)."""
         for k in range(points.shape[0]):
             px, py, pz = load(points, k, dim)
-            inside, cx, row = cell_of(px, py, pz, origin, inv_cell, shape, dim)
+            inside, cx, cy, cz = cell_of(px, py, pz, origin, inv_cell, shape, dim)
             s = 0.0
             sv = 0.0
             if inside:
-                ncx = shape[0]
-                rows = neighbour_rows(row, shape, dim)
-                for r in rows:
-                    if r < 0:
-                        continue
-                    j0, j1 = row_range(cell_start, ncx, cx, r)
-                    for j in range(j0, j1):
-                        kj = kind[j]
-                        if not (kj == FLUID or (include_walls and kj == WALL)):
-                            continue
-                        r2 = separation(pos, px, py, pz, j, dim)[3]
-                        if r2 > kc.support2:
-                            continue
-                        vw = mass[j] / rho[j] * wendland_w(math.sqrt(r2), kc.inv_h, kc.w_a)
-                        s += vw
-                        sv += values[j] * vw
+                z0, z1, y0, y1 = neighbour_row_bounds(cy, cz, shape)
+                for rz in range(z0, z1):
+                    for ry in range(y0, y1):
+                        j0, j1 = row_range(cell_start, shape[0], cx, rz * shape[1] + ry)
+                        for j in range(j0, j1):
+                            kj = kind[j]
+                            if not (kj == FLUID or (include_walls and kj == WALL)):
+                                continue
+                            r2 = separation(pos, px, py, pz, j, dim)[3]
+                            if r2 > kc.support2:
+                                continue
+                            vw = mass[j] / rho[j] * wendland_w(math.sqrt(r2), kc.inv_h,
+                                                                kc.w_a)
+                            s += vw
+                            sv += values[j] * vw
             out_sum[k] = s
             out_value[k] = sv
 

@@ -49,12 +49,6 @@ def separation(pos, xi, yi, zi, j, dim):
 
 
 @numba.njit(cache=True, inline="always")
-def interacts(kind_j, r2, support2):
-    """A fluid or wall neighbour inside the support, not the particle itself."""
-    return (kind_j == FLUID or kind_j == WALL) and r2 <= support2 and r2 >= 1e-18
-
-
-@numba.njit(cache=True, inline="always")
 def apply_matrix(m, i, x, y, z, dim):
     """The row-major D x D matrix in row i of m (n, D*D) times (x, y, z)."""
     if dim == 3:
