@@ -86,9 +86,9 @@ class Diagnostics:
         if len(pick):
             part_sums = np.zeros(len(pick))
             part_vals = np.zeros(len(pick))
-            s.k.shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.pos, rho, s.p.mass,
-                                  s.p.kind, values, include_walls, g.origin3, 1.0 / g.cell,
-                                  g.shape3, s.domain.cell_start, s.kc, part_vals, part_sums)
+            s.k.shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.view(rho=rho), values,
+                                  include_walls, g.origin3, 1.0 / g.cell, g.shape3,
+                                  s.domain.cell_start, s.kc, part_vals, part_sums)
             sums[pick] = part_sums
             vals[pick] = part_vals
         return s.domain.from_owners(sums, mine), s.domain.from_owners(vals, mine)
@@ -168,8 +168,8 @@ class Diagnostics:
             pivot = s.motion.place(pivot, s.time)[0]
         force = np.zeros((p.n, self.dim))
         moment = np.zeros((p.n, 1 if self.dim == 2 else 3))
-        s.k.wall_load(p.pos, p.vel, rho, press, p.mass, p.kind, p.cat, p.normal, *s.cells(),
-                      s.kc, np.ascontiguousarray(pivot), force, moment)
+        s.k.wall_load(p.view(rho=rho, press=press), s.cells(), s.kc,
+                      np.ascontiguousarray(pivot), force, moment)
         own = dom.owned(p)
         f = p.kind[own] == FLUID
         totals = dom.exact_sums([force[own][f][:, c] for c in range(self.dim)]

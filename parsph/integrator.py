@@ -21,7 +21,7 @@ from .config import Case, Derived
 from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
-from .kernels.record import KernelConstants
+from .kernels.record import KernelConstants, Neighbours, SweepSwitches
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 from .schemes import active_schemes
@@ -44,7 +44,8 @@ def kernel_record(case: Case, d: Derived) -> KernelConstants:
         alpha=case.physics.alpha, nu=case.physics.nu, hpdc_rate=d.hpdc_rate,
         shift_cap=d.shift_cap, posdiv_splash=d.posdiv_splash,
         posdiv_candidate_low=d.posdiv_candidate_low,
-        posdiv_candidate_high=d.posdiv_candidate_high)
+        posdiv_candidate_high=d.posdiv_candidate_high, rho_min=d.rho_min, rho_max=d.rho_max,
+        move_limit=d.move_limit)
 
 
 class RunStopped(RuntimeError):
@@ -96,8 +97,8 @@ class Solver:
     # ---- pieces of the step ----------------------------------------------------------
 
     def cells(self):
-        """The neighbour list (CSR) that every pass of the step iterates."""
-        return self.domain.nb_start, self.domain.nb_index
+        """The neighbour list (kernels.record.Neighbours) every pass of the step iterates."""
+        return Neighbours(self.domain.nb_start, self.domain.nb_index)
 
     def place_walls(self, t):
         p = self.p
@@ -131,17 +132,15 @@ class Solver:
         """L matrix, normals, categories and the start-of-step diagnostics (§8, §11);
         with include_walls also the kernel sum and divergence of the wall particles."""
         p, k = self.p, self.k
-        k.surface_pass_a(p.pos, p.vel, p.rho, p.mass, p.kind, *self.cells(), self.kc,
-                         include_walls, p.corr, p.conc, p.posdiv, p.n_fluid_nb, p.wall_dist,
-                         p.kernel_sum, p.divu)
+        P, S, nb = p.view(), p.surface_fields(), self.cells()
+        k.surface_pass_a(P, nb, self.kc, include_walls, S)
         self.domain.refresh(p, "conc")
         fluid = p.kind[self.domain.owned(p)] == FLUID
         local_n0 = int(p.n_fluid_nb[self.domain.owned(p)][fluid].max()) if fluid.any() else 0
         self.n0 = self.domain.allmax(local_n0)
-        k.surface_pass_b(p.pos, p.rho, p.mass, p.kind, p.conc, p.corr, p.posdiv,
-                         p.n_fluid_nb, float(self.n0), *self.cells(), self.kc, p.normal, p.cat)
+        k.surface_pass_b(P, S, float(self.n0), nb, self.kc)
         self.domain.refresh(p, "cat", "normal")
-        k.surface_pass_c(p.pos, p.kind, p.cat, p.wall_dist, *self.cells(), self.kc, p.cat_tmp)
+        k.surface_pass_c(P, p.wall_dist, nb, self.kc, p.cat_tmp)
         p.cat[:] = p.cat_tmp
         self.domain.refresh(p, "cat")
 
@@ -155,14 +154,12 @@ class Solver:
         vem2 = self.divergence == "vem+"
         converged = vem2 and sc.vem_plus_solver == "cg"
         warm_start = p.p_vem2.copy() if converged else None
-        self.k.pressure_sweep(p.pos, p.vel, p.rho, p.mass, p.kind, p.cat, *nb, self.kc, dt,
-                              self.rhoref, p.kernel_sum, self.vcs, vem2 and not converged,
-                              self.vem2_source_all, sc.vem_plus_wall_vicinity == "solve",
-                              self.vem2_diagonal, p.divu, p.p_vcs, p.p_vem2, p.divu_fluid,
-                              p.p_vem, p.ppe_new, p.ppe_new2)
+        switch = SweepSwitches(self.vcs, vem2 and not converged, self.vem2_source_all,
+                               sc.vem_plus_wall_vicinity == "solve", self.vem2_diagonal)
+        P, X = p.view(), p.scheme_pressures()
+        self.k.pressure_sweep(P, nb, self.kc, dt, self.rhoref, p.surface_fields(), switch, X)
         self.domain.refresh(p, "ppe_new", "ppe_new2")
-        self.k.ppe_vicinity(p.pos, p.kind, p.cat, *nb, self.kc, p.ppe_new, p.ppe_new2,
-                            p.p_vcs, p.p_vem2)
+        self.k.ppe_vicinity(P, nb, self.kc, X)
         if converged:
             p.p_vem2[:] = warm_start
             self.solve_vem_plus(dt)
@@ -185,9 +182,8 @@ class Solver:
         """acc_vem of the corrective pressure p_corr and the VCS shift of p_vcs
         (kernels.vcs), into p.acc_vem and p.shift."""
         p = self.p
-        self.k.corrective_terms(p.pos, p.rho, p.mass, p.kind, p.cat, p.corr, *self.cells(),
-                                self.kc, with_vem, p_corr, corrected_gradient, with_vcs,
-                                p.p_vcs, dt, p.acc_vem, p.shift)
+        self.k.corrective_terms(p.view(), self.cells(), self.kc, with_vem, p_corr,
+                                corrected_gradient, with_vcs, p.p_vcs, dt, p.acc_vem, p.shift)
 
     def solve_vem_plus(self, dt):
         """p_VEM-II from the paper's eq. 4 solved to vem_plus_tol by conjugate gradients
@@ -196,11 +192,10 @@ class Solver:
         nested operator -D(G p / rho) and the fluid-and-wall divergence, whose acceleration
         -G p / rho it leaves in p.acc_vem2."""
         p, d, sc = self.p, self.d, self.case.scheme
-        nb_start, nb_index = self.cells()
-        coef = np.empty(len(nb_index))
+        nb = self.cells()
+        coef = np.empty(len(nb.index))
         diag = np.empty(p.n)
-        self.k.ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, self.kc,
-                                coef, diag)
+        self.k.ppe_coefficients(p.view(), nb, self.kc, coef, diag)
         dirichlet = (p.cat == SPLASH) | (p.cat == FREE_SURFACE)
         if sc.vem_plus_wall_vicinity == "dirichlet":
             dirichlet |= p.cat == WALL_VICINITY
@@ -208,15 +203,14 @@ class Solver:
         d_extra = self.vem2_diagonal / (self.case.physics.rho0 * d.c0 * d.c0 * dt * dt)
         if self.nested:
             volume = p.mass / p.rho
-            product, gradient = nested_operator(self.domain, p, nb_start, nb_index, self.k,
-                                                self.kc, unknown, d_extra)
+            product, gradient = nested_operator(self.domain, p, nb, self.k, self.kc, unknown,
+                                                d_extra)
             b = np.where(unknown, -volume * p.divu / dt, 0.0)
             preconditioner = inverse_diagonal(volume * (diag + d_extra), unknown)
         else:
             source = p.divu if self.vem2_source_all else p.divu_fluid
             b = np.where(unknown, -source / dt, 0.0)
-            product = laplacian_product(self.domain, nb_start, nb_index, coef, diag, d_extra,
-                                        unknown)
+            product = laplacian_product(self.domain, nb, coef, diag, d_extra, unknown)
             preconditioner = inverse_diagonal(diag + d_extra, unknown)
         report = conjugate_gradients(self.domain, self.domain.owned(p), product,
                                      preconditioner, unknown, b, p.p_vem2, sc.vem_plus_tol,
@@ -241,9 +235,8 @@ class Solver:
         p = self.p
         self.wall_pressure(p.rho, p.press)
         self.domain.refresh(p, "press", "rho")
-        self.k.fluid_interaction(p.pos, p.vel, p.rho, p.press, p.mass, p.psi, p.kind, p.cat,
-                                 p.normal, *self.cells(), self.kc, self.hpdc,
-                                 self.want_ops_dt, p.acc, p.drho, p.dpsi, p.viscdt, p.ops_dt)
+        self.k.fluid_interaction(p.view(), self.cells(), self.kc, self.hpdc, self.want_ops_dt,
+                                 p.rates())
         return self.cfl_dt()
 
     def wall_pressure(self, rho, press):
@@ -251,8 +244,7 @@ class Solver:
         (kernels.fluid), written into rho and press (arrays laid out like the particles)."""
         p, ph = self.p, self.case.physics
         tait_pressure(rho, ph.rho0, self.d.B, ph.gamma, press)
-        self.k.dummy_wall_pressure(p.pos, rho, press, p.kind, p.wall_acc, *self.cells(),
-                                   self.kc)
+        self.k.dummy_wall_pressure(p.view(rho=rho, press=press), self.cells(), self.kc)
 
     def cfl_dt(self):
         p, d = self.p, self.d
@@ -294,8 +286,7 @@ class Solver:
         p.rho_n[:] = p.rho
         p.psi_n[:] = p.psi
         dt_p = self.stage_interaction()
-        self.k.predictor_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n,
-                                p.rho_n, p.psi_n, p.acc, p.drho, p.dpsi, self.kc, dt)
+        self.k.predictor_update(p.view(), p.step_start(), p.rates(), self.kc, dt)
         self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
         if self.moved_past_skin():
@@ -308,10 +299,8 @@ class Solver:
             p.shift += p.shift_ops
         lost_reason = np.zeros(p.n, dtype=np.int8)
         vem_cap = self.case.scheme.vem_threshold if self.divergence != "none" else -1.0
-        self.k.corrector_update(p.kind, p.pos, p.vel, p.rho, p.psi, p.pos_n, p.vel_n,
-                                p.rho_n, p.psi_n, p.acc, p.acc_vem, vem_cap, p.drho, p.dpsi,
-                                p.shift, self.kc, dt, d.rho_min, d.rho_max, d.move_limit,
-                                *self.box, lost_reason)
+        self.k.corrector_update(p.view(), p.step_start(), p.rates(), p.acc_vem, vem_cap,
+                                p.shift, self.kc, dt, *self.box, lost_reason)
         w = p.kind == WALL
         np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
         self.time = t0 + dt
@@ -329,8 +318,7 @@ class Solver:
         """The OPS shift (kernels.shifting) with the per-particle time scales ops_dt, into
         p.shift_ops."""
         p = self.p
-        self.k.ops_shift(p.pos, p.rho, p.mass, p.kind, p.cat, p.normal, ops_dt,
-                         *self.cells(), self.kc, dt, p.shift_ops)
+        self.k.ops_shift(p.view(), ops_dt, self.cells(), self.kc, dt, p.shift_ops)
 
     def account_lost(self, lost_reason):
         own = self.domain.owned(self.p)

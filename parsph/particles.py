@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kernels.record import (Particles, Rates, SchemePressures, StepStart, SurfaceFields)
+
 # name: (dtype, trailing shape); "D" stands for the dimension (2 or 3), "DD" for D*D
 STATE_FIELDS = {
     "gid": (np.int64, ()),
@@ -130,3 +132,32 @@ class ParticleSet:
 
     def state(self):
         return {name: self.arrays[name] for name in STATE_FIELDS}
+
+    # ---- the records the kernels take (parsph.kernels.record) -------------------------
+
+    def view(self, **replace):
+        """The fields a pair loop reads, as a kernels.record.Particles; `replace` swaps
+        one for another array laid out like the particles (e.g. a stage's rho)."""
+        return _record(Particles, self.arrays, replace)
+
+    def rates(self):
+        return _record(Rates, self.arrays, {})
+
+    def step_start(self):
+        return StepStart(self.pos_n, self.vel_n, self.rho_n, self.psi_n)
+
+    def surface_fields(self):
+        return _record(SurfaceFields, self.arrays, {})
+
+    def scheme_pressures(self):
+        a = self.arrays
+        return SchemePressures(a["divu_fluid"], a["p_vem"], a["p_vcs"], a["p_vem2"],
+                               a["ppe_new"], a["ppe_new2"])
+
+
+def _record(kind, arrays, replace):
+    unknown = set(replace) - set(kind._fields)
+    if unknown:
+        raise ValueError(f"{kind.__name__} has no field {sorted(unknown)}")
+    return kind(*(replace[name] if name in replace else arrays[name]
+                  for name in kind._fields))

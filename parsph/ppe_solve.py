@@ -77,31 +77,31 @@ def inverse_diagonal(diagonal, unknown):
                      where=unknown & (diagonal > 0.0))
 
 
-def laplacian_product(domain, nb_start, nb_index, coef, diag, d, unknown):
+def laplacian_product(domain, nb, coef, diag, d, unknown):
     """v -> (A + d) v with the Morris/Cummins Laplacian (kernels.ppe.ppe_matvec)."""
     def product(v, out):
         domain.refresh_arrays(v)
-        ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, v, out)
+        ppe_matvec(nb, coef, diag, d, unknown, v, out)
     return product
 
 
-def nested_operator(domain, particles, nb_start, nb_index, kernels, kc, unknown, d):
+def nested_operator(domain, particles, nb, kernels, kc, unknown, d):
     """v -> V (K + d) v with K v = -D(G v / rho), the nested operator of
     kernels.ppe nested_gradient / nested_product (`kernels`: the kernel set of the
     dimension, `kc` its constants), and the function v -> G v / rho."""
     p = particles
     g = np.zeros((p.n, p.dim))
     volume = p.mass / p.rho
+    P = p.view()
 
     def gradient(v, out):
         domain.refresh_arrays(v)
-        kernels.nested_gradient(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, kc, v, out)
+        kernels.nested_gradient(P, nb, kc, v, out)
 
     def product(v, out):
         gradient(v, g)
         domain.refresh_arrays(g)
-        kernels.nested_product(p.pos, p.rho, p.mass, p.kind, unknown, nb_start, nb_index, kc,
-                               g, out)
+        kernels.nested_product(P, unknown, nb, kc, g, out)
         if d:
             out += d * volume * v
     return product, gradient

@@ -12,7 +12,8 @@
 # spheric10-all-cg (all schemes with the converged VEM+, to the first impact, 2.75 s),
 # circ50-dR, circ50-vcs, circ50-ops,
 # circ50-ops-vcs, the 3-D runs dambreak3d (SPHERIC Test 2, 6 s) and spheric10_3d (SPHERIC
-# Test 10 in 3-D to the first impact, 2.5 s), each under an hour on 2 ranks here, and
+# Test 10 in 3-D to the first impact, 2.5 s) with spheric10-dR-dp8-2d (its 2-D section at
+# the same dp, 2 min), each under an hour on 2 ranks here, and
 # spheric10-all-dp2, the resolution study, which `all` leaves out), so
 # two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
@@ -84,6 +85,9 @@ run_one() {   # run_one NAME: the case and switches of one named run
     circ50-ops-vcs)  launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' --set scheme.vcs=true ;;
     dambreak3d)      launch "$1" runs/dambreak3d.toml ;;
     spheric10_3d)    launch "$1" runs/spheric10_3d.toml ;;
+    # the 2-D section of spheric10_3d: the same dp, h, lattice and fill, in 2-D
+    spheric10-dR-dp8-2d) launch "$1" runs/spheric10.toml --set particles.dp=0.008 \
+                         --set particles.hdp=1.5 --set time.t_end=2.5 --set output.timeseries_every=0.001 ;;
     *) echo "paper.sh: unknown run '$1' (see the usage line)" >&2; exit 2 ;;
   esac
 }
@@ -94,7 +98,7 @@ GROUP_circular12=(circ12-dR circ12-vem-hpdc circ12-vem+-hpdc)
 GROUP_vemcg=(circ12-vem+cg-hpdc circ12-vem+cg-hpdc-nocap circ12-vem+cg2-hpdc
              circ12-vem+cg2-hpdc-nocap spheric10-all-cg)
 GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
-GROUP_three_d=(dambreak3d spheric10_3d)
+GROUP_three_d=(dambreak3d spheric10_3d spheric10-dR-dp8-2d)
 
 [ $# -gt 0 ] || set -- all
 for arg in "$@"; do

@@ -399,8 +399,9 @@ def test_ops_free_surface_shift_is_tangential_3d(monkeypatch):
     real = s.k.ops_shift
     rec = []
 
-    def recording(pos, rho, mass, kind, cat, normal, ops_dt, *rest):
-        real(pos, rho, mass, kind, cat, normal, ops_dt, *rest)
+    def recording(P, ops_dt, *rest):
+        real(P, ops_dt, *rest)
+        kind, cat, normal = P.kind, P.cat, P.normal
         fs = (kind == FLUID) & (cat == FREE_SURFACE)
         rec.append((normal[fs].copy(), rest[-1][fs].copy()))
 

@@ -489,6 +489,7 @@ def test_vem_clip_in_corrector_update():
     # direction, left alone below the cap; threshold 0 = no cap; < 0 = VEM off.
     from parsph.integrator import kernel_record
     from parsph.kernels.catalogue import kernel_set
+    from parsph.kernels.record import Particles, Rates, StepStart
     corrector_update = kernel_set(2).corrector_update
     n = 5
     kind = np.zeros(n, np.int8)
@@ -500,14 +501,18 @@ def test_vem_clip_in_corrector_update():
     acc_vem = np.array([[1.0, 0.0], [0.1, -0.1], [0.0, 0.0], [0.6, -0.8], [7.0, 1.0]])
     dt = 1e-3
     case = free_case()
-    kc = kernel_record(case, derive(case))._replace(gx=0.0, gy=0.0, gz=-9.81)
+    kc = kernel_record(case, derive(case))._replace(gx=0.0, gy=0.0, gz=-9.81, rho_min=700.0,
+                                                    rho_max=1300.0, move_limit=1.0)
 
     def run(cap):
         pos, vel, rho, psi = pos_n.copy(), vel_n.copy(), rho_n.copy(), psi_n.copy()
         lost = np.zeros(n, np.int8)
-        corrector_update(kind.copy(), pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc,
-                         acc_vem, cap, np.zeros(n), np.zeros(n), np.zeros((n, 2)), kc,
-                         dt, 700.0, 1300.0, 1.0, np.array([-10.0, -10.0]),
+        zeros = np.zeros(n)
+        P = Particles(pos, vel, rho, zeros, zeros, psi, kind.copy(), kind, pos, pos,
+                      np.zeros((n, 4)))
+        rates = Rates(acc, zeros, zeros, zeros, zeros)
+        corrector_update(P, StepStart(pos_n, vel_n, rho_n, psi_n), rates, acc_vem, cap,
+                         np.zeros((n, 2)), kc, dt, np.array([-10.0, -10.0]),
                          np.array([10.0, 10.0]), lost)
         assert not lost.any()
         return pos, vel

@@ -329,8 +329,9 @@ def test_ops_free_surface_shift_is_tangential(monkeypatch, one_thread):
     real = s.k.ops_shift
     rec = []
 
-    def recording(pos, rho, mass, kind, cat, normal, ops_dt, *rest):
-        real(pos, rho, mass, kind, cat, normal, ops_dt, *rest)
+    def recording(P, ops_dt, *rest):
+        real(P, ops_dt, *rest)
+        kind, cat, normal = P.kind, P.cat, P.normal
         shift = rest[-1]
         fs = (kind == FLUID) & (cat == 1)
         inner = (kind == FLUID) & (cat == 3)

@@ -33,9 +33,8 @@ def manufactured_system(dp, overrides=()):
     case = load_case(RUNS / "hydrostatic.toml", [f"particles.dp={dp}", *overrides])
     s = build_solver(case)
     p = s.p
-    nb_start, nb_index = s.cells()
-    coef, diag = np.empty(len(nb_index)), np.empty(p.n)
-    s.k.ppe_coefficients(p.pos, p.rho, p.mass, p.kind, nb_start, nb_index, s.kc, coef, diag)
+    coef, diag = np.empty(len(s.cells().index)), np.empty(p.n)
+    s.k.ppe_coefficients(p.view(), s.cells(), s.kc, coef, diag)
     unknown = (p.kind == FLUID) & ~np.isin(p.cat, (0, 1, 4))
     exact = np.where(unknown, np.cos(math.pi * p.pos[:, 0] / L)
                      * np.cos(math.pi * p.pos[:, 1] / (2 * H)), 0.0)
@@ -51,7 +50,7 @@ def tank():
 def solve(tank, b, x0=None, tol=1e-10, d=0.0):
     s, coef, diag, unknown, _ = tank
     x = np.zeros(s.p.n) if x0 is None else x0.copy()
-    product = laplacian_product(s.domain, *s.cells(), coef, diag, d, unknown)
+    product = laplacian_product(s.domain, s.cells(), coef, diag, d, unknown)
     report = conjugate_gradients(s.domain, s.domain.owned(s.p), product,
                                  inverse_diagonal(diag + d, unknown), unknown, b, x, tol, 5000)
     return x, report
@@ -77,7 +76,7 @@ def test_the_operator_is_symmetric_and_leaves_walls_out(tank):
 def test_the_discrete_manufactured_field_is_recovered(tank):
     s, coef, diag, unknown, exact = tank
     b = np.empty(s.p.n)
-    ppe_matvec(*s.cells(), coef, diag, 0.0, unknown, exact, b)   # b = A p_exact
+    ppe_matvec(s.cells(), coef, diag, 0.0, unknown, exact, b)   # b = A p_exact
     x, report = solve(tank, b)
     assert report.converged and report.residual <= 1e-10
     # error <= condition number x residual; measured 1e-12 for a 1e-10 residual
@@ -117,7 +116,7 @@ def test_no_source_gives_zero_pressure_exactly(tank):
 def test_a_warm_start_from_the_solution_takes_no_iteration(tank):
     s, coef, diag, unknown, exact = tank
     b = np.empty(s.p.n)
-    ppe_matvec(*s.cells(), coef, diag, 0.0, unknown, exact, b)
+    ppe_matvec(s.cells(), coef, diag, 0.0, unknown, exact, b)
     x, first = solve(tank, b, tol=1e-9)
     again, second = solve(tank, b, x0=x, tol=1e-9)
     assert first.iterations > 20 and second.iterations == 0
@@ -173,7 +172,7 @@ def test_the_nested_gradient_is_minus_the_adjoint_of_the_divergence(swirling):
     rng = np.random.default_rng(5)
     q = np.where(fluid, rng.normal(size=p.n), 0.0)
     g = np.zeros((p.n, 2))
-    s.k.nested_gradient(p.pos, p.rho, p.mass, p.kind, *s.cells(), s.kc, q, g)
+    s.k.nested_gradient(p.view(), s.cells(), s.kc, q, g)
     # <q, D u>_V = -<u, G q>_V for a fluid velocity field u (walls at rest): D from the
     # diagnostic divergence of the solver (§11), G = rho * g
     u = np.where(fluid[:, None], rng.normal(size=(p.n, 2)), 0.0)

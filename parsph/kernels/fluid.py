@@ -46,16 +46,23 @@ def wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj, nx, ny, nz, dx, dy, d
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def dummy_wall_pressure(pos, rho, press, kind, wall_acc, nb_start, nb_index, kc):
+    def dummy_wall_pressure(P, nb, kc):
         """Pressure and density of every wall particle b, from its fluid neighbours f
         (Adami et al. 2012, docs/theory.md §9.1):
 
             p_b   = sum_f [p_f + rho_f (g - a_b).(r_b - r_f)] W_bf / sum_f W_bf   (0 if none)
             rho_b = rho0 (p_b/B + 1)^(1/gamma)
 
-        a_b (wall_acc) is the wall's acceleration; pass zeros to reproduce DualSPHysics+,
-        which uses g alone. Writes press[b] and rho[b] of wall particles only.
+        a_b (P.wall_acc) is the wall's acceleration; zeros reproduce DualSPHysics+, which
+        uses g alone. Writes P.press[b] and P.rho[b] of wall particles only.
         """
+        pos = P.pos
+        rho = P.rho
+        press = P.press
+        kind = P.kind
+        wall_acc = P.wall_acc
+        nb_start = nb.start
+        nb_index = nb.index
         for b in prange(pos.shape[0]):
             if kind[b] != WALL:
                 continue
@@ -81,10 +88,9 @@ def build(dim):
             rho[b] = kc.rho0 * (pb / kc.B + 1.0) ** kc.inv_gamma
 
     @numba.njit(parallel=True, cache=True)
-    def fluid_interaction(pos, vel, rho, press, mass, psi, kind, cat, normal,
-                          nb_start, nb_index, kc, hpdc, want_ops_dt,
-                          acc, drho, dpsi, viscdt, ops_dt):
-        """Rates of change of every fluid particle i over its fluid and wall neighbours j.
+    def fluid_interaction(P, nb, kc, hpdc, want_ops_dt, rates):
+        """Rates of change of every fluid particle i over its fluid and wall neighbours j,
+        into `rates` (kernels.record.Rates: acc, drho, dpsi, viscdt, ops_dt).
 
         Momentum, Riemann form with the dissipation limiter (Zhang, Hu & Adams 2017 as
         coded in DualSPHysics+, docs/theory.md §4):
@@ -110,6 +116,22 @@ def build(dim):
         when want_ops_dt.
         Gravity is not included in acc.
         """
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        press = P.press
+        mass = P.mass
+        psi = P.psi
+        kind = P.kind
+        cat = P.cat
+        normal = P.normal
+        nb_start = nb.start
+        nb_index = nb.index
+        acc = rates.acc
+        drho = rates.drho
+        dpsi = rates.dpsi
+        viscdt = rates.viscdt
+        ops_dt = rates.ops_dt
         h = kc.h
         c0 = kc.c0
         B = kc.B
@@ -210,8 +232,7 @@ def build(dim):
             ops_dt[i] = dti
 
     @numba.njit(parallel=True, cache=True)
-    def wall_load(pos, vel, rho, press, mass, kind, cat, normal, nb_start, nb_index, kc,
-                  pivot, force, moment):
+    def wall_load(P, nb, kc, pivot, force, moment):
         """The load of the liquid on the walls, per fluid particle i: the reaction to the
         pressure (Riemann) part of i's momentum exchange with its wall neighbours b,
             F_i = sum_b 2 m_i V_b P*_ib / rho_i grad_i W_ib      [N (3-D), N/m (2-D)]
@@ -219,6 +240,16 @@ def build(dim):
         (world frame; 2-D: moment[i, 0] is the component about y, (r x F)_y = dz Fx - dx Fz).
         Summed over the fluid it is the force and moment on the tank: in equilibrium the
         weight of the liquid. Viscous terms are left out. Zero for wall particles."""
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        press = P.press
+        mass = P.mass
+        kind = P.kind
+        cat = P.cat
+        normal = P.normal
+        nb_start = nb.start
+        nb_index = nb.index
         px, py, pz = load(pivot, 0, dim)
         for i in prange(pos.shape[0]):
             store(force, i, 0.0, 0.0, 0.0, dim)

@@ -24,8 +24,21 @@ from .space import dot, load, store
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def predictor_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, drho,
-                         dpsi, kc, dt):
+    def predictor_update(P, start, rates, kc, dt):
+        """The half step of the fluid particles from the state at t^n (`start`, a
+        kernels.record.StepStart) with `rates` into P.pos, P.vel, P.rho, P.psi."""
+        kind = P.kind
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        psi = P.psi
+        pos_n = start.pos
+        vel_n = start.vel
+        rho_n = start.rho
+        psi_n = start.psi
+        acc = rates.acc
+        drho = rates.drho
+        dpsi = rates.dpsi
         half = 0.5 * dt
         for i in prange(pos.shape[0]):
             if kind[i] != FLUID:
@@ -40,15 +53,31 @@ def build(dim):
             store(pos, i, x + half * ux, y + half * uy, z + half * uz, dim)
 
     @numba.njit(parallel=True, cache=True)
-    def corrector_update(kind, pos, vel, rho, psi, pos_n, vel_n, rho_n, psi_n, acc, acc_vem,
-                         vem_cap, drho, dpsi, shift, kc, dt, rho_min, rho_max, move_limit,
-                         box_lo, box_hi, lost_reason):
-        """Full-step update. acc_vem, the VEM/VEM+ acceleration, is added to acc with its
-        magnitude capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap;
-        vem_cap < 0: VEM off). shift is added to the position (VCS + OPS). Flags particles
-        that must be removed (kind -> LOST, with the reason in lost_reason: density out of
-        [rho_min, rho_max], a displacement component above move_limit in one step, outside
-        the domain box [box_lo, box_hi] (length-D arrays), or a non-finite value)."""
+    def corrector_update(P, start, rates, acc_vem, vem_cap, shift, kc, dt, box_lo, box_hi,
+                         lost_reason):
+        """Full-step update from `start` with `rates`, into P.pos, P.vel, P.rho, P.psi.
+        acc_vem, the VEM/VEM+ acceleration, is added to rates.acc with its magnitude
+        capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
+        VEM off). shift is added to the position (VCS + OPS). Flags particles that must be
+        removed (P.kind -> LOST, with the reason in lost_reason: density out of
+        [kc.rho_min, kc.rho_max], a displacement component above kc.move_limit in one
+        step, outside the domain box [box_lo, box_hi] (length-D arrays), or a non-finite
+        value)."""
+        kind = P.kind
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        psi = P.psi
+        pos_n = start.pos
+        vel_n = start.vel
+        rho_n = start.rho
+        psi_n = start.psi
+        acc = rates.acc
+        drho = rates.drho
+        dpsi = rates.dpsi
+        rho_min = kc.rho_min
+        rho_max = kc.rho_max
+        move_limit = kc.move_limit
         for i in prange(pos.shape[0]):
             lost_reason[i] = 0
             if kind[i] != FLUID:

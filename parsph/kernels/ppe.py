@@ -40,16 +40,37 @@ from .wendland import wendland_f, wendland_w
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def pressure_sweep(pos, vel, rho, mass, kind, cat, nb_start, nb_index, kc, dt, rhoref,
-                       kernel_sum, with_vcs, with_vem2, vem2_source_all,
-                       vem2_solve_wall_vicinity, vem2_diagonal, divu_all, p_vcs_old,
-                       p_vem2_old, divu_fluid, p_vem, p_vcs_new, p_vem2_new):
-        """<div u>^F and p_VEM for every fluid particle; when with_vcs / with_vem2 the
-        Jacobi sweep of p_VCS / p_VEM-II with the Dirichlet (SPLASH, FREE_SURFACE,
-        WALL_VICINITY; for p_VEM-II WALL_VICINITY only unless vem2_solve_wall_vicinity)
-        and wall conditions; a particle without neighbours under option A (zero
-        diagonal) keeps p_VEM-II = 0. The vicinity condition (SURFACE_VICINITY) needs the
-        new inner values: `ppe_vicinity`."""
+    def pressure_sweep(P, nb, kc, dt, rhoref, S, switch, X):
+        """<div u>^F and p_VEM for every fluid particle (into X.divu_fluid, X.p_vem; X a
+        kernels.record.SchemePressures); when switch.with_vcs / switch.with_vem2 (a
+        kernels.record.SweepSwitches) the Jacobi sweep of p_VCS / p_VEM-II from the
+        previous step's X.p_vcs / X.p_vem2 into X.vcs_new / X.vem2_new, with the Dirichlet
+        (SPLASH, FREE_SURFACE, WALL_VICINITY; for p_VEM-II WALL_VICINITY only unless
+        switch.solve_wall_vicinity) and wall conditions; a particle without neighbours
+        under option A (zero diagonal) keeps p_VEM-II = 0. S: the kernel sum and the
+        fluid-and-wall divergence of the surface pass. The vicinity condition
+        (SURFACE_VICINITY) needs the new inner values: `ppe_vicinity`."""
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        cat = P.cat
+        nb_start = nb.start
+        nb_index = nb.index
+        kernel_sum = S.kernel_sum
+        divu_all = S.divu
+        with_vcs = switch.with_vcs
+        with_vem2 = switch.with_vem2
+        vem2_source_all = switch.source_all
+        vem2_solve_wall_vicinity = switch.solve_wall_vicinity
+        vem2_diagonal = switch.diagonal
+        divu_fluid = X.divu_fluid
+        p_vem = X.p_vem
+        p_vcs_old = X.p_vcs
+        p_vem2_old = X.p_vem2
+        p_vcs_new = X.vcs_new
+        p_vem2_new = X.vem2_new
         c0 = kc.c0
         d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
         d_vem2 = vem2_diagonal / (kc.rho0 * c0 * c0 * dt * dt)
@@ -119,11 +140,19 @@ def build(dim):
                 p_vem2_new[i] = 0.0
 
     @numba.njit(parallel=True, cache=True)
-    def ppe_vicinity(pos, kind, cat, nb_start, nb_index, kc, p_vcs_new, p_vem2_new,
-                     p_vcs, p_vem2):
-        """SURFACE_VICINITY particles take the new values of the nearest INNER neighbour
-        scaled by (2h - d*)/(2h) (0 if none); every other particle copies its new values.
-        Writes the persistent arrays p_vcs, p_vem2."""
+    def ppe_vicinity(P, nb, kc, X):
+        """SURFACE_VICINITY particles take the new values (X.vcs_new, X.vem2_new) of the
+        nearest INNER neighbour scaled by (2h - d*)/(2h) (0 if none); every other particle
+        copies its new values. Writes the persistent arrays X.p_vcs, X.p_vem2."""
+        pos = P.pos
+        kind = P.kind
+        cat = P.cat
+        nb_start = nb.start
+        nb_index = nb.index
+        p_vcs = X.p_vcs
+        p_vem2 = X.p_vem2
+        p_vcs_new = X.vcs_new
+        p_vem2_new = X.vem2_new
         support = kc.support
         for i in prange(pos.shape[0]):
             if kind[i] != FLUID or cat[i] != SURFACE_VICINITY:
@@ -165,9 +194,15 @@ def build(dim):
     # ------------------------------------------------------------------------------------------
 
     @numba.njit(parallel=True, cache=True)
-    def ppe_coefficients(pos, rho, mass, kind, nb_start, nb_index, kc, coef, diag):
-        """coef[k] = a_ij of the neighbour-list entry k (i's row, j = nb_index[k]) for a fluid
+    def ppe_coefficients(P, nb, kc, coef, diag):
+        """coef[k] = a_ij of the neighbour-list entry k (i's row, j = nb.index[k]) for a fluid
         pair within 2h, 0 otherwise; diag[i] = sum_k coef[k] (0 for walls)."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        nb_start = nb.start
+        nb_index = nb.index
         for i in prange(pos.shape[0]):
             s = 0.0
             fluid_i = kind[i] == FLUID
@@ -202,9 +237,15 @@ def build(dim):
     # ------------------------------------------------------------------------------------------
 
     @numba.njit(parallel=True, cache=True)
-    def nested_gradient(pos, rho, mass, kind, nb_start, nb_index, kc, p, out):
-        """out_i = G_i p / rho_i [m/s^2 per unit of p/rho... i.e. Pa/m over kg/m^3] for fluid
-        i (p read on fluid neighbours only, walls count with p = 0); 0 for walls."""
+    def nested_gradient(P, nb, kc, p, out):
+        """out_i = G_i p / rho_i [m/s^2 for p in Pa] for fluid i (p read on fluid neighbours
+        only, walls count with p = 0); 0 for walls."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        nb_start = nb.start
+        nb_index = nb.index
         for i in prange(pos.shape[0]):
             store(out, i, 0.0, 0.0, 0.0, dim)
             if kind[i] != FLUID:
@@ -228,9 +269,15 @@ def build(dim):
             store(out, i, gx / rho[i], gy / rho[i], gz / rho[i], dim)
 
     @numba.njit(parallel=True, cache=True)
-    def nested_product(pos, rho, mass, kind, unknown, nb_start, nb_index, kc, g, out):
+    def nested_product(P, unknown, nb, kc, g, out):
         """out_i = -V_i D_i g for unknown i (g on fluid neighbours, 0 on walls), 0 elsewhere:
         the V-weighted product of K with the p that gave g = G p / rho."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        nb_start = nb.start
+        nb_index = nb.index
         for i in prange(pos.shape[0]):
             if not unknown[i]:
                 out[i] = 0.0
@@ -248,7 +295,9 @@ def build(dim):
                 if kj == FLUID:
                     gx, gy, gz = load(g, j, dim)
                 else:
-                    gx, gy, gz = 0.0, 0.0, 0.0
+                    gx = 0.0
+                    gy = 0.0
+                    gz = 0.0
                 s += mass[j] / rho[j] * fr * dot(gx - gxi, gy - gyi, gz - gzi, dx, dy, dz, dim)
             out[i] = -mass[i] / rho[i] * s
 
@@ -258,9 +307,11 @@ def build(dim):
 
 
 @numba.njit(parallel=True, cache=True)
-def ppe_matvec(nb_start, nb_index, coef, diag, d, unknown, p, out):
+def ppe_matvec(nb, coef, diag, d, unknown, p, out):
     """out_i = (diag_i + d) p_i - sum_k coef[k] p_j for unknown i, 0 elsewhere (p holds 0
     on every particle that is not unknown, halo rows up to date). Dimension-free."""
+    nb_start = nb.start
+    nb_index = nb.index
     for i in prange(p.shape[0]):
         if not unknown[i]:
             out[i] = 0.0

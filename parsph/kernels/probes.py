@@ -19,12 +19,16 @@ from .wendland import wendland_w
 @functools.cache
 def build(dim):
     @numba.njit(cache=True)
-    def shepard_at_points(points, pos, rho, mass, kind, values, include_walls, origin,
-                          inv_cell, shape, cell_start, kc, out_value, out_sum):
+    def shepard_at_points(points, P, values, include_walls, origin, inv_cell, shape,
+                          cell_start, kc, out_value, out_sum):
         """out_sum[k] = S(points[k]) and out_value[k] = sum_j values_j V_j W there (the
         caller divides, after summing over ranks). Fluid particles always count; wall
         particles when include_walls. origin, shape: the cell grid's lower corner and
         cell counts (length D)."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
         for k in range(points.shape[0]):
             px, py, pz = load(points, k, dim)
             inside, cx, cy, cz = cell_of(px, py, pz, origin, inv_cell, shape, dim)

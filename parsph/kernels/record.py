@@ -1,7 +1,24 @@
-"""The constants every kernel reads, in one record (a named tuple numba passes by value).
+"""The records the kernels take instead of long lists of positional arguments (named
+tuples, which numba passes by value and unpacks at compile time):
 
-Built once per run from parsph.config.Derived by the solver (`Solver.constants`); kernels
-read it as `kc.h`, `kc.c0`, ... instead of taking each constant as an argument.
+- `KernelConstants`: every constant a kernel reads, built once per run from
+  parsph.config.Derived (`integrator.kernel_record`), read as `kc.h`, `kc.c0`, ...;
+- `Particles`: the per-particle fields a pair loop reads of a particle and of its
+  neighbours (`ParticleSet.view()`), read as `P.pos`, `P.rho`, ...;
+- `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`);
+- `Rates`: what the fluid interaction computes and the time integration consumes;
+- `StepStart`: the state at t^n that the predictor and the corrector start from;
+- `SurfaceFields`: the start-of-step sums of the first surface pass;
+- `SchemePressures`: the pressures of VEM, VEM+ and VCS and their sweep's new values,
+  `SweepSwitches` which of them a sweep computes and how.
+
+Inside a parallel kernel each field a loop writes is bound to a name of its own before
+the loop, one per line (`conc = S.conc`): numba 0.68's parfors lose the writes into
+arrays taken from a record inside the loop (`S.conc[i] = ...`), unpacked from it
+(`conc, posdiv = S`) or bound several in one tuple assignment (found on surface_pass_a
+and dummy_wall_pressure, whose outputs stayed 0).
+
+Arrays are laid out like the particles: (n,) or (n, D), D = 2 (x, z) or 3 (x, y, z).
 """
 from collections import namedtuple
 
@@ -32,4 +49,61 @@ KernelConstants = namedtuple("KernelConstants", [
     "posdiv_splash",     # free-surface detection thresholds of the dimension (§8.2)
     "posdiv_candidate_low",
     "posdiv_candidate_high",
+    "rho_min", "rho_max",   # fluid particles outside [rho_min, rho_max] are removed [kg/m^3]
+    "move_limit",  # largest displacement component of one step, 0.9 * 2h [m]
+])
+
+Particles = namedtuple("Particles", [
+    "pos",       # (n, D) world frame [m]
+    "vel",       # (n, D) [m/s]
+    "rho",       # (n,) density [kg/m^3] (walls: the dummy-wall density)
+    "press",     # (n,) pressure [Pa]
+    "mass",      # (n,) [kg (3-D), kg/m (2-D)]
+    "psi",       # (n,) HPDC scalar [m^2/s^2]
+    "kind",      # (n,) int8: FLUID, WALL, LOST
+    "cat",       # (n,) int8: the free-surface category (kernels.SPLASH ...)
+    "normal",    # (n, D) walls: into the liquid; fluid: -grad C / |grad C|
+    "wall_acc",  # (n, D) acceleration of the wall particles [m/s^2]
+    "corr",      # (n, D*D) the correction matrix L = M^-1, row-major [-]
+])
+
+Neighbours = namedtuple("Neighbours", [
+    "start",     # (n + 1,) int64: i's neighbours are index[start[i]:start[i + 1]]
+    "index",     # int32, in (cell, gid) order
+])
+
+Rates = namedtuple("Rates", [
+    "acc",       # (n, D) acceleration without gravity [m/s^2]
+    "drho",      # (n,) drho/dt [kg/m^3/s]
+    "dpsi",      # (n,) dpsi/dt [m^2/s^3]
+    "viscdt",    # (n,) max_j u_ij.r_ij / (r^2 + eta^2), for the time step [1/s]
+    "ops_dt",    # (n,) the OPS time scale of the particle [s]
+])
+
+StepStart = namedtuple("StepStart", ["pos", "vel", "rho", "psi"])
+
+SurfaceFields = namedtuple("SurfaceFields", [
+    "conc",        # (n,) kernel sum C of the volumes [-]
+    "posdiv",      # (n,) position divergence <div r> [-]
+    "n_fluid_nb",  # (n,) int64: fluid neighbours within 2h
+    "wall_dist",   # (n,) distance to the nearest wall particle [m]
+    "kernel_sum",  # (n,) sum_j m_j W_ij + m_F W(0) [kg/m^3]
+    "divu",        # (n,) <div u> over fluid and wall neighbours [1/s]
+])
+
+SchemePressures = namedtuple("SchemePressures", [
+    "divu_fluid",  # (n,) <div u> over fluid neighbours [1/s]
+    "p_vem",       # (n,) p_VEM-I [Pa]
+    "p_vcs",       # (n,) VCS pressure, persistent iterate [Pa]
+    "p_vem2",      # (n,) VEM+ secondary pressure p_VEM-II, persistent iterate [Pa]
+    "vcs_new",     # (n,) the sweep's new p_VCS before the vicinity condition [Pa]
+    "vem2_new",    # (n,) the sweep's new p_VEM-II before the vicinity condition [Pa]
+])
+
+SweepSwitches = namedtuple("SweepSwitches", [
+    "with_vcs",             # sweep p_VCS
+    "with_vem2",            # sweep p_VEM-II (the one-sweep VEM+)
+    "source_all",           # VEM+ source from <div u> over fluid and walls, not fluid only
+    "solve_wall_vicinity",  # solve p_VEM-II on WALL_VICINITY instead of holding it at 0
+    "diagonal",             # multiplier of the weakly-compressible diagonal d (1 or 0) [-]
 ])

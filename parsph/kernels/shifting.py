@@ -33,8 +33,17 @@ COS30 = math.cos(math.pi / 6.0)
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def ops_shift(pos, rho, mass, kind, cat, normal, ops_dt, nb_start, nb_index, kc, dt,
-                  shift):
+    def ops_shift(P, ops_dt, nb, kc, dt, shift):
+        """shift_i = dr_i of OPS above, from P (its categories and normals) and the time
+        scales ops_dt; 0 for walls."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        cat = P.cat
+        normal = P.normal
+        nb_start = nb.start
+        nb_index = nb.index
         h = kc.h
         cap = kc.shift_cap
         coef = -0.5 * h * h * dt / C_AD

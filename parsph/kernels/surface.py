@@ -63,9 +63,9 @@ def invert_moment_matrix(m11, m12, m13, m22, m23, m33, corr, i, dim):
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def surface_pass_a(pos, vel, rho, mass, kind, nb_start, nb_index, kc, include_walls,
-                       corr, conc, posdiv, n_fluid_nb, wall_dist, kernel_sum, divu):
-        """Per particle i, over fluid and wall neighbours j with V_j = m_j/rho_j:
+    def surface_pass_a(P, nb, kc, include_walls, S):
+        """Per particle i, over fluid and wall neighbours j with V_j = m_j/rho_j, into P.corr
+        and S (kernels.record.SurfaceFields):
 
           M_i = -sum_j V_j F(r_ij) r_ij (x) r_ij,  corr_i = M_i^-1 (row-major D x D; 0 if
                                                    det M_i = 0)
@@ -77,6 +77,20 @@ def build(dim):
         corr, conc, posdiv, n_fluid_nb and wall_dist for fluid particles; kernel_sum and
         divu for fluid particles, and for wall particles too when include_walls.
         """
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        corr = P.corr
+        conc = S.conc
+        posdiv = S.posdiv
+        n_fluid_nb = S.n_fluid_nb
+        wall_dist = S.wall_dist
+        kernel_sum = S.kernel_sum
+        divu = S.divu
+        nb_start = nb.start
+        nb_index = nb.index
         w0 = kc.w_a
         mass_fluid = kc.mass_fluid
         for i in prange(pos.shape[0]):
@@ -137,9 +151,8 @@ def build(dim):
                 wall_dist[i] = wd
 
     @numba.njit(parallel=True, cache=True)
-    def surface_pass_b(pos, rho, mass, kind, conc, corr, posdiv, n_fluid_nb, n0,
-                       nb_start, nb_index, kc, normal, cat):
-        """Fluid normals n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i
+    def surface_pass_b(P, S, n0, nb, kc):
+        """Into P.normal and P.cat, from P.corr and S (the first pass): fluid normals n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i
         grad W (0 where |grad C| = 0), then free-surface detection steps 1-2 (§8.2), with
         the position-divergence thresholds of the dimension (kc.posdiv_*):
           posdiv < splash and N_i < 0.4 N0 -> SPLASH;
@@ -148,6 +161,18 @@ def build(dim):
           or r_ij >= sqrt(2) h and |r_j - (r_i + h n_i)| < h; otherwise FREE_SURFACE.
         Wall particles get WALL_VICINITY and keep their (geometric) normal.
         """
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        corr = P.corr
+        normal = P.normal
+        cat = P.cat
+        conc = S.conc
+        posdiv = S.posdiv
+        n_fluid_nb = S.n_fluid_nb
+        nb_start = nb.start
+        nb_index = nb.index
         h = kc.h
         sqrt2h = math.sqrt(2.0) * h
         h2 = h * h
@@ -214,11 +239,16 @@ def build(dim):
             cat[i] = INNER if inner else FREE_SURFACE
 
     @numba.njit(parallel=True, cache=True)
-    def surface_pass_c(pos, kind, cat, wall_dist, nb_start, nb_index, kc, cat_out):
+    def surface_pass_c(P, wall_dist, nb, kc, cat_out):
         """Steps 3-4 of §8.2: an inner particle closer than 2h - dp/2 to a free-surface
         particle becomes SURFACE_VICINITY; a FREE_SURFACE or SURFACE_VICINITY particle
-        closer than 1.8 dp to a wall becomes WALL_VICINITY. Reads `cat` of the
+        closer than 1.8 dp to a wall becomes WALL_VICINITY. Reads P.cat of the
         neighbours, writes `cat_out`."""
+        pos = P.pos
+        kind = P.kind
+        cat = P.cat
+        nb_start = nb.start
+        nb_index = nb.index
         dp = kc.dp
         lim = kc.support - 0.5 * dp
         lim2 = lim * lim

@@ -30,8 +30,18 @@ from .wendland import wendland_f
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def corrective_terms(pos, rho, mass, kind, cat, corr, nb_start, nb_index, kc, with_vem,
-                         p_corr, corrected_gradient, with_vcs, p_vcs, dt, acc_vem, shift):
+    def corrective_terms(P, nb, kc, with_vem, p_corr, corrected_gradient, with_vcs, p_vcs,
+                         dt, acc_vem, shift):
+        """acc_vem of the corrective pressure p_corr (with_vem) and the VCS shift of p_vcs
+        (with_vcs), the formulas above; both 0 for walls."""
+        pos = P.pos
+        rho = P.rho
+        mass = P.mass
+        kind = P.kind
+        cat = P.cat
+        corr = P.corr
+        nb_start = nb.start
+        nb_index = nb.index
         cap = kc.shift_cap
         for i in prange(pos.shape[0]):
             store(acc_vem, i, 0.0, 0.0, 0.0, dim)
