@@ -533,10 +533,10 @@ STEPS = 40
 def moving_box_runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("moving3d")
     ov = MOVING_3D + [f"time.max_steps={STEPS}"]
-    return {n: run_parsph(n, WAVE3D, base / f"n{n}", ov) for n in (1, 2, 3)}
+    return {n: run_parsph(n, WAVE3D, base / f"n{n}", ov) for n in (1, 2, 3, 4)}
 
 
-@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("n", [2, 3, 4])
 def test_moving_box_all_schemes_bit_identical(moving_box_runs, n):
     assert_identical(moving_box_runs[1], moving_box_runs[n])
     assert_timeseries_match(moving_box_runs[1], moving_box_runs[n])
