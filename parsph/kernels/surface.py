@@ -152,8 +152,9 @@ def build(dim):
 
     @numba.njit(parallel=True, cache=True)
     def surface_pass_b(P, S, n0, nb, kc):
-        """Into P.normal and P.cat, from P.corr and S (the first pass): fluid normals n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i
-        grad W (0 where |grad C| = 0), then free-surface detection steps 1-2 (§8.2), with
+        """Into P.normal and P.cat, from P.corr and S (the first pass): fluid normals
+        n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i grad W (0 where
+        |grad C| = 0), then free-surface detection steps 1-2 (§8.2), with
         the position-divergence thresholds of the dimension (kc.posdiv_*):
           posdiv < splash and N_i < 0.4 N0 -> SPLASH;
           candidate_low <= posdiv < candidate_high -> candidate;  else -> INNER;
