@@ -149,7 +149,7 @@ class Solver:
         t^n with the dt of the step being taken (docs/theory.md §10.2 P1)."""
         if self.divergence == "none" and not self.vcs:
             return
-        p, d, ph, sc = self.p, self.d, self.case.physics, self.case.scheme
+        p, sc = self.p, self.case.scheme
         nb = self.cells()
         vem2 = self.divergence == "vem+"
         converged = vem2 and sc.vem_plus_solver == "cg"
@@ -277,7 +277,7 @@ class Solver:
     # ---- the step ----------------------------------------------------------------------
 
     def step(self):
-        p, d = self.p, self.d
+        p = self.p
         dt = self.dt
         t0 = self.time
         self.scheme_preinteraction(dt)
