@@ -21,7 +21,7 @@ from .config import Case, Derived
 from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
-from .kernels.record import KernelConstants, Neighbours, SweepSwitches
+from .kernels.record import InteractionTerms, KernelConstants, Neighbours, SweepSwitches
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 from .schemes import active_schemes
@@ -71,7 +71,9 @@ class Solver:
         self.divergence = sch.divergence
         self.vcs = "VCS" in on
         self.ops = "OPS" in on
-        self.want_ops_dt = self.ops
+        self.interaction = self.k.fluid_interaction(InteractionTerms(
+            hpdc=self.hpdc, ops_dt=self.ops, artificial_viscosity=case.physics.alpha > 0.0,
+            laminar_viscosity=case.physics.nu > 0.0))
         diagonal = sch.vem_plus_diagonal
         if diagonal == "auto":
             diagonal = "none" if sch.vem_plus_solver == "cg" else "wc"
@@ -235,8 +237,7 @@ class Solver:
         p = self.p
         self.wall_pressure(p.rho, p.press)
         self.domain.refresh(p, "press", "rho")
-        self.k.fluid_interaction(p.view(), self.cells(), self.kc, self.hpdc, self.want_ops_dt,
-                                 p.rates())
+        self.interaction(p.view(), self.cells(), self.kc, p.rates())
         return self.cfl_dt()
 
     def wall_pressure(self, rho, press):

@@ -191,9 +191,9 @@ class NeighbourListBuilder:
             if most <= self.cap:
                 break
             self.cap = int(most * 1.25) + 8
-        start = np.zeros(n + 1, dtype=np.int64)
+        start = np.zeros(n + 1, dtype=np.uint64)
         np.cumsum(counts, out=start[1:])
-        index = np.empty(start[-1], dtype=np.int32)
+        index = np.empty(start[-1], dtype=np.uint32)
         _compact_rows(rows, start, index)
         return start, index
 

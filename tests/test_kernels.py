@@ -153,15 +153,20 @@ def test_tait_round_trip():
 
 def test_root_minus_one_series_is_exact():
     # (1 + x)^(1/7) - 1 for the hydrostatic ratios of the pair loop. The reference
-    # expm1(log1p(x)/7) is accurate to ~1 ulp with no cancellation. The 11-term series has
-    # a truncation error |x|^12 ~ 1e-24 at |x| = 0.01, so 1e-14 relative (a few ulp).
+    # expm1(log1p(x)/7) is accurate to ~1 ulp with no cancellation. Below series[12]
+    # (6.8e-3 for gamma = 7) 7 terms are summed, up to 0.01 all 11: each leaves a
+    # truncation error below half an ulp, so the sum is within a few ulp (measured 4.4e-16
+    # relative in both ranges) of the exact value.
     series = root_series(7.0)
+    short = series[12]
+    assert 6e-3 < short < 7e-3
     xs = np.concatenate([np.linspace(-0.01, 0.01, 401)[1:-1],
-                         np.geomspace(1e-12, 9.9e-3, 50), -np.geomspace(1e-12, 9.9e-3, 50)])
+                         np.geomspace(1e-12, 9.9e-3, 50), -np.geomspace(1e-12, 9.9e-3, 50),
+                         short * np.array([-1.0000001, -0.9999999, 0.9999999, 1.0000001])])
     for x in xs:
         ref = math.expm1(math.log1p(x) / 7.0)
         got = root_minus_one(float(x), series)
-        assert got == pytest.approx(ref, rel=1e-14, abs=1e-300), x
+        assert got == pytest.approx(ref, rel=1e-15, abs=1e-300), x
     assert root_minus_one(0.0, series) == 0.0
 
 

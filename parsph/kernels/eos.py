@@ -5,31 +5,48 @@
 
 `root_minus_one(x, series)` evaluates (1 + x)^(1/gamma) - 1. In the pair loops x is the
 hydrostatic ratio rho0 g dz / B (~1e-3), where a truncated binomial series is exact to
-double precision and much cheaper than pow(); larger |x| falls back to pow().
+double precision and much cheaper than pow(): 7 terms while they suffice (|x| below a
+limit derived from the coefficients, 6.7e-3 for gamma = 7: every run whose support is
+below ~5 % of the liquid depth), 11 terms up to |x| = 0.01, pow() beyond.
 """
 import numba
 import numpy as np
 
 SERIES_ORDER = 11
-SERIES_LIMIT = 1e-2   # |x|^12 / |x| < 1e-22 here: below double rounding
+SHORT_ORDER = 7
+SERIES_LIMIT = 1e-2   # 11 terms: |c_12 / c_1| |x|^11 < 1e-23 here, far below double rounding
+SHORT_LIMIT = SERIES_ORDER + 1   # where root_series stores the limit of the 7-term sum
+HALF_ULP = 2.0 ** -54
 
 
 def root_series(gamma):
-    """Binomial coefficients c_k of (1 + x)^(1/gamma) = 1 + sum_k c_k x^k, k = 1..11,
-    as an array for `root_minus_one` (element 0 holds 1/gamma for the pow() fallback)."""
+    """The binomial coefficients c_k of (1 + x)^(1/gamma) = 1 + sum_k c_k x^k, k = 1..11,
+    as an array for `root_minus_one`: element 0 holds 1/gamma (the pow() fallback),
+    element 12 the largest |x| at which the 7-term sum is exact, i.e. where the first
+    neglected term |c_8 x^8| stays below half an ulp of the leading term |c_1 x| (the
+    later terms fall off by a further factor |x| each)."""
     a = 1.0 / gamma
-    c = np.empty(SERIES_ORDER + 1)
+    c = np.empty(SERIES_ORDER + 2)
     c[0] = a
     ck = 1.0
     for k in range(1, SERIES_ORDER + 1):
         ck *= (a - (k - 1)) / k
         c[k] = ck
+    rest = abs(c[SHORT_ORDER + 1] / c[1])
+    c[SHORT_LIMIT] = min((HALF_ULP / rest) ** (1.0 / SHORT_ORDER), SERIES_LIMIT) if rest > 0 \
+        else SERIES_LIMIT
     return c
 
 
 @numba.njit(cache=True, inline="always")
 def root_minus_one(x, series):
-    if abs(x) < SERIES_LIMIT:
+    ax = abs(x)
+    if ax < series[SHORT_LIMIT]:
+        s = series[SHORT_ORDER]
+        for k in range(SHORT_ORDER - 1, 0, -1):
+            s = s * x + series[k]
+        return s * x
+    if ax < SERIES_LIMIT:
         s = series[SERIES_ORDER]
         for k in range(SERIES_ORDER - 1, 0, -1):
             s = s * x + series[k]

@@ -11,6 +11,7 @@ import math
 from types import SimpleNamespace
 
 import numba
+import numpy as np
 from numba import prange
 
 from . import FLUID, INNER, WALL
@@ -20,10 +21,9 @@ from .wendland import wendland_f, wendland_w
 
 
 @numba.njit(cache=True, inline="always")
-def riemann_pressure(pi_, pj, rhoi, rhoj, ul, ur, inv_r, tic, kc):
+def riemann_pressure(pi_, pj, rhoi, rhoj, du, inv_r, tic, kc):
     """P*_ij of the Riemann solver with the dissipation limiter and the tensile-instability
-    control (docs/theory.md §4.1) [Pa]."""
-    du = ul - ur
+    control (docs/theory.md §4.1) [Pa]; du = u_L - u_R."""
     dpos = du if du > 0.0 else 0.0
     if dpos > kc.c0:
         dpos = kc.c0
@@ -88,150 +88,6 @@ def build(dim):
             rho[b] = kc.rho0 * (pb / kc.B + 1.0) ** kc.inv_gamma
 
     @numba.njit(parallel=True, cache=True)
-    def fluid_interaction(P, nb, kc, hpdc, want_ops_dt, rates):
-        """Rates of change of every fluid particle i over its fluid and wall neighbours j,
-        into `rates` (kernels.record.Rates: acc, drho, dpsi, viscdt, ops_dt).
-
-        Momentum, Riemann form with the dissipation limiter (Zhang, Hu & Adams 2017 as
-        coded in DualSPHysics+, docs/theory.md §4):
-            a_i = - sum_j 2 m_j P*_ij / (rho_i rho_j) grad_i W_ij
-            P*_ij = (p_i + p_j)/2 + phi_ij rho_bar (u_L - u_R)/2,  rho_bar = (rho_i + rho_j)/2
-            phi_ij = beta0 (h / r_ij) min(max(u_L - u_R, 0), c0)
-          with the tensile-instability control P* = (p_j - p_i)/2 + ... when p_i <= 0 and i
-          is an inner particle. Fluid j: u_L,R = u_i,j . e_ij, e_ij = (r_j - r_i)/r.
-          Wall j (§4.3): u_L = -n_j.u_i, u_R = -u_L - 2 n_j.u_j (mirrored wall velocity), p_j
-          the dummy pressure, rho_j -> rho^R = rho0 ((p_i + rho_i g.(r_j - r_i))/B + 1)^(1/gamma),
-          evaluated as rho_i (1 + rho_i g.(r_j - r_i)/(p_i + B))^(1/gamma).
-        Continuity with Fourtakas et al. (2019) density diffusion (§3):
-            drho_i/dt = rho_i sum_j V_j u_ij.grad_i W_ij
-                        - delta 2h c0 sum_{j fluid} [(rho_j - rho_i) - rho^H_ij]
-                          (r_ij.grad_i W_ij)/(r_ij^2 + eta^2) V_j,
-            rho^H_ij = rho0 [(1 + rho0 |g_z| (z_i - z_j)/B)^(1/gamma) - 1].
-        HPDC (Fourtakas et al. 2023, §6), when `hpdc`: a_i += -sum_j (psi_j - psi_i) V_j grad W,
-            dpsi_i/dt = c0^2 sum_j V_j u_ij.grad W - (pi c0/(2h)) psi_i, psi = 0 on walls.
-        Artificial viscosity (Monaghan 1992) with coefficient alpha, laminar viscosity
-        (Morris et al. 1997 form) with kinematic viscosity nu.
-        Also returns viscdt_i = max_j max(0, u_ij.r_ij/(r^2+eta^2)) for the time step and the
-        OPS time scale ops_dt_i = min(1, min_j 1/|u_ij.r_ij/(r^2+eta^2)|, h/|u_i|) (§4.4)
-        when want_ops_dt.
-        Gravity is not included in acc.
-        """
-        pos = P.pos
-        vel = P.vel
-        rho = P.rho
-        press = P.press
-        mass = P.mass
-        psi = P.psi
-        kind = P.kind
-        cat = P.cat
-        normal = P.normal
-        nb_start = nb.start
-        nb_index = nb.index
-        acc = rates.acc
-        drho = rates.drho
-        dpsi = rates.dpsi
-        viscdt = rates.viscdt
-        ops_dt = rates.ops_dt
-        h = kc.h
-        c0 = kc.c0
-        B = kc.B
-        for i in prange(pos.shape[0]):
-            if kind[i] != FLUID:
-                continue
-            xi, yi, zi = load(pos, i, dim)
-            uxi, uyi, uzi = load(vel, i, dim)
-            rhoi = rho[i]
-            pi_ = press[i]
-            psii = psi[i]
-            tic = pi_ <= 0.0 and cat[i] == INNER
-            inv_pb = 1.0 / (pi_ + B)
-            inv_rhoi = 1.0 / rhoi
-            speed = math.sqrt(dot(uxi, uyi, uzi, uxi, uyi, uzi, dim))
-            dti = 1.0
-            lim = h / speed if speed > 0.0 else h / 1e-4
-            if lim < dti:
-                dti = lim
-            ax = 0.0
-            ay = 0.0
-            az = 0.0
-            ar = 0.0
-            dd = 0.0
-            ap = 0.0
-            vdt = 0.0
-            for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
-                    continue
-                kj = kind[j]
-                r = math.sqrt(r2)
-                inv_r = 1.0 / r
-                fr = wendland_f(r, kc.inv_h, kc.f_coef)
-                gwx = fr * dx
-                gwy = fr * dy
-                gwz = fr * dz
-                uxj, uyj, uzj = load(vel, j, dim)
-                dvx = uxi - uxj
-                dvy = uyi - uyj
-                dvz = uzi - uzj
-                mj = mass[j]
-                pj = press[j]
-                if kj == FLUID:
-                    rhoj = rho[j]
-                    ul = -dot(uxi, uyi, uzi, dx, dy, dz, dim) * inv_r
-                    ur = -dot(uxj, uyj, uzj, dx, dy, dz, dim) * inv_r
-                else:
-                    nx, ny, nz = load(normal, j, dim)
-                    ul, ur, rhoj = wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj,
-                                              nx, ny, nz, dx, dy, dz, kc, dim)
-                inv_rhoj = 1.0 / rhoj
-                pst = riemann_pressure(pi_, pj, rhoi, rhoj, ul, ur, inv_r, tic, kc)
-                vj = mj * inv_rhoj
-                c = -2.0 * vj * pst * inv_rhoi
-                ax += c * gwx
-                ay += c * gwy
-                az += c * gwz
-                ugw = dot(dvx, dvy, dvz, gwx, gwy, gwz, dim)
-                ar += rhoi * vj * ugw
-                if hpdc:
-                    psij = psi[j] if kj == FLUID else 0.0
-                    cp = -(psij - psii) * vj
-                    ax += cp * gwx
-                    ay += cp * gwy
-                    az += cp * gwz
-                    ap += c0 * c0 * vj * ugw
-                rgw = dot(dx, dy, dz, gwx, gwy, gwz, dim)
-                inv_r2e = 1.0 / (r2 + kc.eta2)
-                if kj == FLUID and kc.ddt_coef > 0.0:
-                    rho_h = kc.rho0 * root_minus_one(kc.ddt_gz * dz, kc.series)
-                    dd -= kc.ddt_coef * ((rhoj - rhoi) - rho_h) * rgw * inv_r2e * vj
-                rdv = dot(dx, dy, dz, dvx, dvy, dvz, dim)
-                s = rdv * inv_r2e
-                if s > vdt:
-                    vdt = s
-                if want_ops_dt:
-                    lim = 1.0 / abs(s) if s != 0.0 else 1e4
-                    if lim < dti:
-                        dti = lim
-                if kc.alpha > 0.0 and rdv < 0.0:
-                    pi_visc = -kc.alpha * c0 * h * s / (0.5 * (rhoi + rhoj))
-                    ax -= mj * pi_visc * gwx
-                    ay -= mj * pi_visc * gwy
-                    az -= mj * pi_visc * gwz
-                if kc.nu > 0.0:
-                    cv = 4.0 * kc.nu * mj * rgw / (rhoi + rhoj) * inv_r2e
-                    ax += cv * dvx
-                    ay += cv * dvy
-                    az += cv * dvz
-            if hpdc:
-                ap -= kc.hpdc_rate * psii
-            store(acc, i, ax, ay, az, dim)
-            drho[i] = ar + dd
-            dpsi[i] = ap
-            viscdt[i] = vdt
-            ops_dt[i] = dti
-
-    @numba.njit(parallel=True, cache=True)
     def wall_load(P, nb, kc, pivot, force, moment):
         """The load of the liquid on the walls, per fluid particle i: the reaction to the
         pressure (Riemann) part of i's momentum exchange with its wall neighbours b,
@@ -272,9 +128,9 @@ def build(dim):
             my = 0.0
             mz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         WALL_ONLY, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             WALL_ONLY, dim)
+                if not ok:
                     continue
                 r = math.sqrt(r2)
                 inv_r = 1.0 / r
@@ -283,7 +139,7 @@ def build(dim):
                 nx, ny, nz = load(normal, j, dim)
                 ul, ur, rhoj = wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj,
                                           nx, ny, nz, dx, dy, dz, kc, dim)
-                pst = riemann_pressure(pi_, press[j], rhoi, rhoj, ul, ur, inv_r, tic, kc)
+                pst = riemann_pressure(pi_, press[j], rhoi, rhoj, ul - ur, inv_r, tic, kc)
                 c = 2.0 * mass[i] * mass[j] / rhoj * pst / rhoi * fr   # the wall's share
                 gx = c * dx
                 gy = c * dy
@@ -307,4 +163,166 @@ def build(dim):
                 moment[i, 0] = my
 
     return SimpleNamespace(dummy_wall_pressure=dummy_wall_pressure,
-                           fluid_interaction=fluid_interaction, wall_load=wall_load)
+                           fluid_interaction=functools.partial(interaction, dim),
+                           wall_load=wall_load)
+
+
+@functools.cache
+def interaction(dim, terms):
+    """The fluid-interaction kernel of dimension `dim` with the optional terms `terms`
+    (kernels.record.InteractionTerms) compiled in. A term that is off costs nothing, not
+    even the registers its code would hold: one kernel per combination, compiled on first
+    use and cached on disk like the others. Its pair loop lets the compiler contract
+    a * b + c into one fused multiply-add (a rounding fewer per product-sum, fixed in the
+    compiled code, so still the same on every rank and thread count)."""
+    hpdc, want_ops_dt, artificial_viscosity, laminar_viscosity = (bool(t) for t in terms)
+
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
+    def fluid_interaction(P, nb, kc, rates):
+        """Rates of change of every fluid particle i over its fluid and wall neighbours j,
+        into `rates` (kernels.record.Rates: acc, drho, dpsi, viscdt, ops_dt).
+
+        Momentum, Riemann form with the dissipation limiter (Zhang, Hu & Adams 2017 as
+        coded in DualSPHysics+, docs/theory.md §4):
+            a_i = - sum_j 2 m_j P*_ij / (rho_i rho_j) grad_i W_ij
+            P*_ij = (p_i + p_j)/2 + phi_ij rho_bar (u_L - u_R)/2,  rho_bar = (rho_i + rho_j)/2
+            phi_ij = beta0 (h / r_ij) min(max(u_L - u_R, 0), c0)
+          with the tensile-instability control P* = (p_j - p_i)/2 + ... when p_i <= 0 and i
+          is an inner particle. Fluid j: u_L,R = u_i,j . e_ij, e_ij = (r_j - r_i)/r, so
+          u_L - u_R = -u_ij.r_ij / r. Wall j (§4.3): u_L = -n_j.u_i, u_R = -u_L - 2 n_j.u_j
+          (mirrored wall velocity), p_j the dummy pressure, rho_j -> rho^R =
+          rho0 ((p_i + rho_i g.(r_j - r_i))/B + 1)^(1/gamma), evaluated as
+          rho_i (1 + rho_i g.(r_j - r_i)/(p_i + B))^(1/gamma).
+        Continuity with Fourtakas et al. (2019) density diffusion (§3):
+            drho_i/dt = rho_i sum_j V_j u_ij.grad_i W_ij
+                        - delta 2h c0 sum_{j fluid} [(rho_j - rho_i) - rho^H_ij]
+                          (r_ij.grad_i W_ij)/(r_ij^2 + eta^2) V_j,
+            rho^H_ij = rho0 [(1 + rho0 |g_z| (z_i - z_j)/B)^(1/gamma) - 1].
+        HPDC (Fourtakas et al. 2023, §6), when compiled in:
+            a_i += -sum_j (psi_j - psi_i) V_j grad W,
+            dpsi_i/dt = c0^2 sum_j V_j u_ij.grad W - (pi c0/(2h)) psi_i, psi = 0 on walls.
+        Artificial viscosity (Monaghan 1992) with coefficient alpha, laminar viscosity
+        (Morris et al. 1997 form) with kinematic viscosity nu, when compiled in.
+        Also returns viscdt_i = max_j max(0, u_ij.r_ij/(r^2+eta^2)) for the time step and,
+        when compiled in, the OPS time scale
+        ops_dt_i = min(1, min_j 1/|u_ij.r_ij/(r^2+eta^2)|, h/|u_i|) (§4.4).
+        Gravity is not included in acc.
+
+        With grad_i W_ij = F(r) r_ij, every j-sum above is F V_j times a scalar of the pair:
+        the loop forms V_j F once and sums sum_j V_j F u_ij.r_ij for both the continuity
+        and HPDC's dpsi/dt; the per-particle factors (-2/rho_i, rho_i, c0^2, delta 2h c0)
+        multiply the sums once. V_j = m_j / rho_j of the fluid is formed once per particle.
+        """
+        pos = P.pos
+        vel = P.vel
+        rho = P.rho
+        press = P.press
+        mass = P.mass
+        psi = P.psi
+        kind = P.kind
+        cat = P.cat
+        normal = P.normal
+        nb_start = nb.start
+        nb_index = nb.index
+        acc = rates.acc
+        drho = rates.drho
+        dpsi = rates.dpsi
+        viscdt = rates.viscdt
+        ops_dt = rates.ops_dt
+        h = kc.h
+        c0 = kc.c0
+        B = kc.B
+        with_ddt = kc.ddt_coef > 0.0
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = mass[j] / rho[j] if kind[j] == FLUID else 0.0
+        for i in prange(pos.shape[0]):
+            if kind[i] != FLUID:
+                continue
+            xi, yi, zi = load(pos, i, dim)
+            uxi, uyi, uzi = load(vel, i, dim)
+            rhoi = rho[i]
+            pi_ = press[i]
+            psii = psi[i]
+            tic = pi_ <= 0.0 and cat[i] == INNER
+            inv_pb = 1.0 / (pi_ + B)
+            dti = 1.0
+            if want_ops_dt:
+                speed = math.sqrt(dot(uxi, uyi, uzi, uxi, uyi, uzi, dim))
+                lim = h / speed if speed > 0.0 else h / 1e-4
+                if lim < dti:
+                    dti = lim
+            sx = 0.0        # sum_j V_j F P*_ij r_ij (the pressure force / (-2/rho_i))
+            sy = 0.0
+            sz = 0.0
+            vx = 0.0        # the HPDC and viscous forces
+            vy = 0.0
+            vz = 0.0
+            sdiv = 0.0      # sum_j V_j F u_ij.r_ij
+            sddt = 0.0      # sum_j [(rho_j - rho_i) - rho^H_ij] V_j F r^2/(r^2 + eta^2)
+            vdt = 0.0
+            for k in range(nb_start[i], nb_start[i + 1]):
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
+                    continue
+                kj = kind[j]
+                r = math.sqrt(r2)
+                inv_r = 1.0 / r
+                fr = wendland_f(r, kc.inv_h, kc.f_coef)
+                uxj, uyj, uzj = load(vel, j, dim)
+                dvx = uxi - uxj
+                dvy = uyi - uyj
+                dvz = uzi - uzj
+                rdv = dot(dx, dy, dz, dvx, dvy, dvz, dim)
+                pj = press[j]
+                if kj == FLUID:
+                    rhoj = rho[j]
+                    vj = volume[j]
+                    du = -rdv * inv_r
+                else:
+                    nx, ny, nz = load(normal, j, dim)
+                    ul, ur, rhoj = wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj,
+                                              nx, ny, nz, dx, dy, dz, kc, dim)
+                    vj = mass[j] / rhoj
+                    du = ul - ur
+                vf = vj * fr
+                c = riemann_pressure(pi_, pj, rhoi, rhoj, du, inv_r, tic, kc) * vf
+                sx += c * dx
+                sy += c * dy
+                sz += c * dz
+                sdiv += vf * rdv
+                inv_r2e = 1.0 / (r2 + kc.eta2)
+                if kj == FLUID and with_ddt:
+                    rho_h = kc.rho0 * root_minus_one(kc.ddt_gz * dz, kc.series)
+                    sddt += ((rhoj - rhoi) - rho_h) * vf * r2 * inv_r2e
+                s = rdv * inv_r2e
+                if s > vdt:
+                    vdt = s
+                if want_ops_dt:
+                    lim = 1.0 / abs(s) if s != 0.0 else 1e4
+                    if lim < dti:
+                        dti = lim
+                if hpdc:
+                    cp = (psii - psi[j]) * vf if kj == FLUID else psii * vf
+                    vx += cp * dx
+                    vy += cp * dy
+                    vz += cp * dz
+                if artificial_viscosity and rdv < 0.0:
+                    cv = kc.alpha * c0 * h * s / (0.5 * (rhoi + rhoj)) * mass[j] * fr
+                    vx += cv * dx
+                    vy += cv * dy
+                    vz += cv * dz
+                if laminar_viscosity:
+                    cv = 4.0 * kc.nu * mass[j] * fr * r2 / (rhoi + rhoj) * inv_r2e
+                    vx += cv * dvx
+                    vy += cv * dvy
+                    vz += cv * dvz
+            m = -2.0 / rhoi
+            store(acc, i, m * sx + vx, m * sy + vy, m * sz + vz, dim)
+            drho[i] = rhoi * sdiv - kc.ddt_coef * sddt
+            dpsi[i] = c0 * c0 * sdiv - kc.hpdc_rate * psii if hpdc else 0.0
+            viscdt[i] = vdt
+            ops_dt[i] = dti
+
+    return fluid_interaction

@@ -107,9 +107,9 @@ def build(dim):
             pa1 = 0.0
             pa2 = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 kj = kind[j]
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
@@ -211,9 +211,9 @@ def build(dim):
                 coef[k] = 0.0
                 if not fluid_i:
                     continue
-                j, _, _, _, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                      FLUID_ONLY, dim)
-                if j < 0:
+                ok, j, _, _, _, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                          FLUID_ONLY, dim)
+                if not ok:
                     continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 rs = rho[i] + rho[j]
@@ -256,9 +256,9 @@ def build(dim):
             gz = 0.0
             pi = p[i]
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 kj = kind[j]
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
@@ -286,9 +286,9 @@ def build(dim):
             s = 0.0
             gxi, gyi, gzi = load(g, i, dim)
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 kj = kind[j]
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)

@@ -6,6 +6,7 @@ tuples, which numba passes by value and unpacks at compile time):
 - `Particles`: the per-particle fields a pair loop reads of a particle and of its
   neighbours (`ParticleSet.view()`), read as `P.pos`, `P.rho`, ...;
 - `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`);
+- `InteractionTerms`: which optional terms a fluid-interaction kernel is compiled with;
 - `Rates`: what the fluid interaction computes and the time integration consumes;
 - `StepStart`: the state at t^n that the predictor and the corrector start from;
 - `SurfaceFields`: the start-of-step sums of the first surface pass;
@@ -68,8 +69,15 @@ Particles = namedtuple("Particles", [
 ])
 
 Neighbours = namedtuple("Neighbours", [
-    "start",     # (n + 1,) int64: i's neighbours are index[start[i]:start[i + 1]]
-    "index",     # int32, in (cell, gid) order
+    "start",     # (n + 1,) uint64: i's neighbours are index[start[i]:start[i + 1]]
+    "index",     # uint32, in (cell, gid) order (unsigned: see kernels.space.pair)
+])
+
+InteractionTerms = namedtuple("InteractionTerms", [
+    "hpdc",                  # the HPDC terms of the momentum and of dpsi/dt
+    "ops_dt",                # the OPS time scale
+    "artificial_viscosity",  # Monaghan's term (physics.alpha > 0)
+    "laminar_viscosity",     # Morris's term (physics.nu > 0)
 ])
 
 Rates = namedtuple("Rates", [

@@ -67,9 +67,13 @@ WALL_ONLY = 2
 @numba.njit(cache=True, inline="always")
 def pair(pos, kind, nb_index, k, xi, yi, zi, support2, accept, dim):
     """The neighbour-pair prologue of the pair loops, for entry k of i's neighbour list:
-    (j, dx, dy, dz, r^2) with r_i - r_j = (dx, dy, dz), and j = -1 when the neighbour is not
-    of the accepted kind (FLUID_OR_WALL, FLUID_ONLY, WALL_ONLY), lies beyond the support
-    (r^2 > support2) or on top of i (r^2 < 1e-18)."""
+    (accepted, j, dx, dy, dz, r^2) with r_i - r_j = (dx, dy, dz); not accepted when the
+    neighbour is not of the accepted kind (FLUID_OR_WALL, FLUID_ONLY, WALL_ONLY), lies
+    beyond the support (r^2 > support2) or on top of i (r^2 < 1e-18).
+
+    j stays the unsigned integer of the neighbour list (uint32, and k the uint64 of its
+    row starts): numba corrects every array index of a signed type for negative values,
+    a compare and select per access, which cost 15 % of the 3-D fluid interaction."""
     j = nb_index[k]
     kj = kind[j]
     if accept == FLUID_ONLY:
@@ -79,8 +83,6 @@ def pair(pos, kind, nb_index, k, xi, yi, zi, support2, accept, dim):
     else:
         wanted = kj == FLUID or kj == WALL
     if not wanted:
-        return -1, 0.0, 0.0, 0.0, 0.0
+        return False, j, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
-    if r2 > support2 or r2 < 1e-18:
-        return -1, dx, dy, dz, r2
-    return j, dx, dy, dz, r2
+    return r2 <= support2 and r2 >= 1e-18, j, dx, dy, dz, r2

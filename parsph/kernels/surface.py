@@ -114,9 +114,9 @@ def build(dim):
             ks = 0.0
             dv = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 kj = kind[j]
                 r = math.sqrt(r2)
@@ -189,9 +189,9 @@ def build(dim):
             gy = 0.0
             gz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 s = (conc[j] - ci) * mass[j] / rho[j] * fr
@@ -221,9 +221,9 @@ def build(dim):
             ty = yi + h * ny
             tz = zi + h * nz
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_ONLY, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_ONLY, dim)
+                if not ok:
                     continue
                 r = math.sqrt(r2)
                 # the neighbour's offset r_j - r_i = -(dx, dy, dz)

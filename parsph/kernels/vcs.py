@@ -60,9 +60,9 @@ def build(dim):
             gy = 0.0
             gz = 0.0
             for k in range(nb_start[i], nb_start[i + 1]):
-                j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                         FLUID_OR_WALL, dim)
-                if j < 0:
+                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                             FLUID_OR_WALL, dim)
+                if not ok:
                     continue
                 kj = kind[j]
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
