@@ -16,7 +16,7 @@ from numba import prange
 
 from . import FLUID, INNER, WALL
 from .eos import root_minus_one
-from .space import FLUID_OR_WALL, WALL_ONLY, dot, load, pair, separation, store
+from .space import FLUID_ONLY, WALL_ONLY, dot, load, pair, separation, store
 from .wendland import wendland_f, wendland_w
 
 
@@ -41,6 +41,88 @@ def wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj, nx, ny, nz, dx, dy, d
     ur = -ul - 2.0 * dot(nx, ny, nz, uxj, uyj, uzj, dim)
     y = rhoi * (-dot(kc.gx, kc.gy, kc.gz, dx, dy, dz, dim)) * inv_pb
     return ul, ur, rhoi * (1.0 + root_minus_one(y, kc.series))
+
+
+@numba.njit(cache=True, inline="always")
+def neighbour_sums(P, volume, nb, kc, i, own, sums, accept, terms, dim):
+    """The pair sums of the fluid interaction (`interaction`) of fluid particle i over its
+    neighbours of one kind (accept: FLUID_ONLY or WALL_ONLY), added to `sums` =
+    (sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti): sum_j V_j F P*_ij r_ij, the HPDC and
+    viscous forces, sum_j V_j F u_ij.r_ij, the density-diffusion sum, max_j of the
+    time-step rate and the OPS time scale. `own` = (x, y, z, u, v, w, rho, p, psi, tic,
+    1/(p + B)) of i; `terms` the InteractionTerms as constants of the compiled code."""
+    hpdc, want_ops_dt, artificial_viscosity, laminar_viscosity = terms
+    xi, yi, zi, uxi, uyi, uzi, rhoi, pi_, psii, tic, inv_pb = own
+    sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti = sums
+    pos = P.pos
+    vel = P.vel
+    rho = P.rho
+    press = P.press
+    mass = P.mass
+    psi = P.psi
+    kind = P.kind
+    normal = P.normal
+    nb_start = nb.start
+    nb_index = nb.index
+    h = kc.h
+    c0 = kc.c0
+    fluid_pairs = accept == FLUID_ONLY
+    for k in range(nb_start[i], nb_start[i + 1]):
+        ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                     accept, dim)
+        if not ok:
+            continue
+        r = math.sqrt(r2)
+        inv_r = 1.0 / r
+        fr = wendland_f(r, kc.inv_h, kc.f_coef)
+        uxj, uyj, uzj = load(vel, j, dim)
+        dvx = uxi - uxj
+        dvy = uyi - uyj
+        dvz = uzi - uzj
+        rdv = dot(dx, dy, dz, dvx, dvy, dvz, dim)
+        if fluid_pairs:
+            rhoj = rho[j]
+            vj = volume[j]
+            du = -rdv * inv_r
+        else:
+            nx, ny, nz = load(normal, j, dim)
+            ul, ur, rhoj = wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj,
+                                      nx, ny, nz, dx, dy, dz, kc, dim)
+            vj = mass[j] / rhoj
+            du = ul - ur
+        vf = vj * fr
+        c = riemann_pressure(pi_, press[j], rhoi, rhoj, du, inv_r, tic, kc) * vf
+        sx += c * dx
+        sy += c * dy
+        sz += c * dz
+        sdiv += vf * rdv
+        inv_r2e = 1.0 / (r2 + kc.eta2)
+        if fluid_pairs and kc.ddt_coef > 0.0:
+            rho_h = kc.rho0 * root_minus_one(kc.ddt_gz * dz, kc.series)
+            sddt += ((rhoj - rhoi) - rho_h) * vf * r2 * inv_r2e
+        s = rdv * inv_r2e
+        if s > vdt:
+            vdt = s
+        if want_ops_dt:
+            lim = 1.0 / abs(s) if s != 0.0 else 1e4
+            if lim < dti:
+                dti = lim
+        if hpdc:
+            cp = (psii - psi[j]) * vf if fluid_pairs else psii * vf
+            vx += cp * dx
+            vy += cp * dy
+            vz += cp * dz
+        if artificial_viscosity and rdv < 0.0:
+            cv = kc.alpha * c0 * h * s / (0.5 * (rhoi + rhoj)) * mass[j] * fr
+            vx += cv * dx
+            vy += cv * dy
+            vz += cv * dz
+        if laminar_viscosity:
+            cv = 4.0 * kc.nu * mass[j] * fr * r2 / (rhoi + rhoj) * inv_r2e
+            vx += cv * dvx
+            vy += cv * dvy
+            vz += cv * dvz
+    return sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti
 
 
 @functools.cache
@@ -175,7 +257,8 @@ def interaction(dim, terms):
     use and cached on disk like the others. Its pair loop lets the compiler contract
     a * b + c into one fused multiply-add (a rounding fewer per product-sum, fixed in the
     compiled code, so still the same on every rank and thread count)."""
-    hpdc, want_ops_dt, artificial_viscosity, laminar_viscosity = (bool(t) for t in terms)
+    terms = tuple(bool(t) for t in terms)
+    hpdc, want_ops_dt = terms[0], terms[1]
 
     @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def fluid_interaction(P, nb, kc, rates):
@@ -221,9 +304,6 @@ def interaction(dim, terms):
         psi = P.psi
         kind = P.kind
         cat = P.cat
-        normal = P.normal
-        nb_start = nb.start
-        nb_index = nb.index
         acc = rates.acc
         drho = rates.drho
         dpsi = rates.dpsi
@@ -232,7 +312,6 @@ def interaction(dim, terms):
         h = kc.h
         c0 = kc.c0
         B = kc.B
-        with_ddt = kc.ddt_coef > 0.0
         volume = np.empty(pos.shape[0])
         for j in prange(pos.shape[0]):
             volume[j] = mass[j] / rho[j] if kind[j] == FLUID else 0.0
@@ -252,72 +331,13 @@ def interaction(dim, terms):
                 lim = h / speed if speed > 0.0 else h / 1e-4
                 if lim < dti:
                     dti = lim
-            sx = 0.0        # sum_j V_j F P*_ij r_ij (the pressure force / (-2/rho_i))
-            sy = 0.0
-            sz = 0.0
-            vx = 0.0        # the HPDC and viscous forces
-            vy = 0.0
-            vz = 0.0
-            sdiv = 0.0      # sum_j V_j F u_ij.r_ij
-            sddt = 0.0      # sum_j [(rho_j - rho_i) - rho^H_ij] V_j F r^2/(r^2 + eta^2)
-            vdt = 0.0
-            for k in range(nb_start[i], nb_start[i + 1]):
-                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                             FLUID_OR_WALL, dim)
-                if not ok:
-                    continue
-                kj = kind[j]
-                r = math.sqrt(r2)
-                inv_r = 1.0 / r
-                fr = wendland_f(r, kc.inv_h, kc.f_coef)
-                uxj, uyj, uzj = load(vel, j, dim)
-                dvx = uxi - uxj
-                dvy = uyi - uyj
-                dvz = uzi - uzj
-                rdv = dot(dx, dy, dz, dvx, dvy, dvz, dim)
-                pj = press[j]
-                if kj == FLUID:
-                    rhoj = rho[j]
-                    vj = volume[j]
-                    du = -rdv * inv_r
-                else:
-                    nx, ny, nz = load(normal, j, dim)
-                    ul, ur, rhoj = wall_state(rhoi, inv_pb, uxi, uyi, uzi, uxj, uyj, uzj,
-                                              nx, ny, nz, dx, dy, dz, kc, dim)
-                    vj = mass[j] / rhoj
-                    du = ul - ur
-                vf = vj * fr
-                c = riemann_pressure(pi_, pj, rhoi, rhoj, du, inv_r, tic, kc) * vf
-                sx += c * dx
-                sy += c * dy
-                sz += c * dz
-                sdiv += vf * rdv
-                inv_r2e = 1.0 / (r2 + kc.eta2)
-                if kj == FLUID and with_ddt:
-                    rho_h = kc.rho0 * root_minus_one(kc.ddt_gz * dz, kc.series)
-                    sddt += ((rhoj - rhoi) - rho_h) * vf * r2 * inv_r2e
-                s = rdv * inv_r2e
-                if s > vdt:
-                    vdt = s
-                if want_ops_dt:
-                    lim = 1.0 / abs(s) if s != 0.0 else 1e4
-                    if lim < dti:
-                        dti = lim
-                if hpdc:
-                    cp = (psii - psi[j]) * vf if kj == FLUID else psii * vf
-                    vx += cp * dx
-                    vy += cp * dy
-                    vz += cp * dz
-                if artificial_viscosity and rdv < 0.0:
-                    cv = kc.alpha * c0 * h * s / (0.5 * (rhoi + rhoj)) * mass[j] * fr
-                    vx += cv * dx
-                    vy += cv * dy
-                    vz += cv * dz
-                if laminar_viscosity:
-                    cv = 4.0 * kc.nu * mass[j] * fr * r2 / (rhoi + rhoj) * inv_r2e
-                    vx += cv * dvx
-                    vy += cv * dvy
-                    vz += cv * dvz
+            own = (xi, yi, zi, uxi, uyi, uzi, rhoi, pi_, psii, tic, inv_pb)
+            sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, dti)
+            # fluid neighbours, then wall neighbours: two loops of one kind each, which
+            # the compiler keeps in registers far better than one loop of both kinds
+            sums = neighbour_sums(P, volume, nb, kc, i, own, sums, FLUID_ONLY, terms, dim)
+            sums = neighbour_sums(P, volume, nb, kc, i, own, sums, WALL_ONLY, terms, dim)
+            sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti = sums
             m = -2.0 / rhoi
             store(acc, i, m * sx + vx, m * sy + vy, m * sz + vz, dim)
             drho[i] = rhoi * sdiv - kc.ddt_coef * sddt
