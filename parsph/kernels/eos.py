@@ -6,7 +6,7 @@
 `root_minus_one(x, series)` evaluates (1 + x)^(1/gamma) - 1. In the pair loops x is the
 hydrostatic ratio rho0 g dz / B (~1e-3), where a truncated binomial series is exact to
 double precision and much cheaper than pow(): 7 terms while they suffice (|x| below a
-limit derived from the coefficients, 6.7e-3 for gamma = 7: every run whose support is
+limit derived from the coefficients, 6.8e-3 for gamma = 7: every run whose support is
 below ~5 % of the liquid depth), 11 terms up to |x| = 0.01, pow() beyond.
 """
 import numba
@@ -15,7 +15,7 @@ import numpy as np
 SERIES_ORDER = 11
 SHORT_ORDER = 7
 SERIES_LIMIT = 1e-2   # 11 terms: |c_12 / c_1| |x|^11 < 1e-23 here, far below double rounding
-SHORT_LIMIT = SERIES_ORDER + 1   # where root_series stores the limit of the 7-term sum
+SHORT_LIMIT_AT = SERIES_ORDER + 1   # the element of root_series holding the 7-term limit
 HALF_ULP = 2.0 ** -54
 
 
@@ -32,16 +32,16 @@ def root_series(gamma):
     for k in range(1, SERIES_ORDER + 1):
         ck *= (a - (k - 1)) / k
         c[k] = ck
-    rest = abs(c[SHORT_ORDER + 1] / c[1])
-    c[SHORT_LIMIT] = min((HALF_ULP / rest) ** (1.0 / SHORT_ORDER), SERIES_LIMIT) if rest > 0 \
-        else SERIES_LIMIT
+    rest = abs(c[SHORT_ORDER + 1] / c[1])   # 0 when the series ends (1/gamma an integer)
+    short = (HALF_ULP / rest) ** (1.0 / SHORT_ORDER) if rest > 0 else SERIES_LIMIT
+    c[SHORT_LIMIT_AT] = min(short, SERIES_LIMIT)
     return c
 
 
 @numba.njit(cache=True, inline="always")
 def root_minus_one(x, series):
     ax = abs(x)
-    if ax < series[SHORT_LIMIT]:
+    if ax < series[SHORT_LIMIT_AT]:
         s = series[SHORT_ORDER]
         for k in range(SHORT_ORDER - 1, 0, -1):
             s = s * x + series[k]
