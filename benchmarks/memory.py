@@ -13,7 +13,7 @@ LLVM hold whatever the particle count. Prints, each on a labelled line:
     peak RSS:                           the process's high-water mark (VmHWM) [MB]
     bytes per particle:                 peak RSS / particles
     bytes per particle above baseline:  (peak RSS - baseline RSS) / particles
-    particle fields / neighbour list / neighbour-list build rows / cell table:
+    particle fields / neighbour list / cell table:
                                         bytes per particle of each, from the arrays
 
 Linux only (reads /proc/self/status).
@@ -23,8 +23,6 @@ from __future__ import annotations
 import argparse
 import gc
 from pathlib import Path
-
-import numpy as np
 
 from parsph.config import load_case
 from parsph.simulation import build_solver
@@ -63,7 +61,6 @@ def main():
     fields = sum(a.nbytes for a in s.p.arrays.values())
     nb = s.cells()
     nb_bytes = nb.start.nbytes + nb.index.nbytes
-    rows = n * s.domain.neighbours.cap * np.dtype(np.int32).itemsize
     cells = s.domain.cell_start.nbytes
     print(f"particles: {n}")
     print(f"neighbour-list entries per particle: {len(nb.index) / n:.1f}")
@@ -74,8 +71,6 @@ def main():
     print(f"particle fields: {fields / n:.0f} bytes per particle "
           f"({len(s.p.arrays)} arrays)")
     print(f"neighbour list: {nb_bytes / n:.0f} bytes per particle")
-    print(f"neighbour-list build rows: {rows / n:.0f} bytes per particle "
-          f"(width {s.domain.neighbours.cap}, freed after the build)")
     print(f"cell table: {cells / n:.0f} bytes per particle")
 
 

@@ -21,7 +21,9 @@ from .config import Case, Derived
 from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
+from .kernels.maxima import largest, largest_distance, largest_norm
 from .kernels.record import InteractionTerms, KernelConstants, Neighbours, SweepSwitches
+from .kernels.rigid import copy_rows, place_rows, rotate_rows
 from .kernels.wendland import kernel_constants, wendland_w
 from .particles import BETWEEN_STEPS
 from .schemes import active_schemes
@@ -104,30 +106,37 @@ class Solver:
 
     def place_walls(self, t):
         p = self.p
-        w = p.kind == WALL
+        walls = np.flatnonzero(p.kind == WALL)
         if self.motion.is_moving:
-            x, v, a = self.motion.place(p.pos_ref[w], t)
-            p.pos[w] = x
-            p.vel[w] = v
-            p.wall_acc[w] = a if self.d.wall_acceleration else 0.0
-            p.normal[w] = self.motion.rotate_vectors(p.normal_ref[w], t)
+            frame = self.motion.frame(t)
+            place_rows(walls, p.pos_ref, frame, self.d.wall_acceleration, p.pos, p.vel,
+                       p.wall_acc)
+            rotate_rows(walls, p.normal_ref, frame.R, p.normal)
         else:
-            p.pos[w] = p.pos_ref[w]
-            p.normal[w] = p.normal_ref[w]
+            copy_rows(walls, p.pos_ref, p.pos)
+            copy_rows(walls, p.normal_ref, p.normal)
 
     def sort(self, between_steps=False, from_sorted_positions=False):
         self.n_sorts += 1
         self.domain.sort(self.p, BETWEEN_STEPS if between_steps else None,
                          from_sorted_positions)
 
+    def owned_rows(self, kind=None):
+        """Indices of the particles this rank owns (of one kind, if given)."""
+        p = self.p
+        mask = np.zeros(p.n, dtype=bool)
+        mask[self.domain.owned(p)] = True
+        if kind is not None:
+            mask &= p.kind == kind
+        return np.flatnonzero(mask)
+
     def moved_past_skin(self):
         """Has any particle moved more than half the skin since the last sort (a global
         decision, so every rank count sorts at the same steps)? Until then the neighbour
         list of the last sort holds every pair closer than 2h."""
         p = self.p
-        own = self.domain.owned(p)     # halo positions may be stale until refreshed
-        moved = p.pos[own] - p.pos_sorted[own]
-        local = float(np.sqrt((moved * moved).sum(axis=1)).max()) if len(moved) else 0.0
+        # halo positions may be stale until refreshed
+        local = largest_distance(self.owned_rows(), p.pos, p.pos_sorted)
         return self.domain.allmax(local) > 0.5 * (self.d.cell_size - self.d.support)
 
     def preinteraction(self, include_walls=False):
@@ -249,16 +258,10 @@ class Solver:
 
     def cfl_dt(self):
         p, d = self.p, self.d
-        own = self.domain.owned(p)
-        f = p.kind[own] == FLUID
-        if f.any():
-            acc = p.acc[own][f]
-            vel = p.vel[own][f]
-            ace_max = float(np.sqrt((acc * acc).sum(axis=1)).max())
-            vel_max = float(np.sqrt((vel * vel).sum(axis=1)).max())
-            visc_max = float(p.viscdt[own][f].max())
-        else:
-            ace_max = vel_max = visc_max = 0.0
+        fluid = self.owned_rows(FLUID)
+        ace_max = largest_norm(fluid, p.acc)
+        vel_max = largest_norm(fluid, p.vel)
+        visc_max = largest(fluid, p.viscdt)
         ace_max, vel_max, visc_max = self.domain.allmax_each(
             np.array([ace_max, vel_max, visc_max]))
         dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf

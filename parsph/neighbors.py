@@ -19,6 +19,7 @@ import numpy as np
 from .kernels.space import load, separation
 
 GID_BITS = 40   # sort key = cell << 40 | gid: up to 1e12 particles, 8e6 cells
+ONE = np.uint64(1)   # steps an unsigned list position (uint64 + int64 would be a float)
 
 
 @dataclass(frozen=True)
@@ -136,16 +137,17 @@ def cell_of(px, py, pz, origin, inv_cell, shape, dim):
 @functools.cache
 def _scanner(dim):
     @numba.njit(parallel=True, cache=True)
-    def scan_neighbours(pos, cell_x, cell_row, cell_start, shape, radius2, cap, counts,
-                        rows):
-        """rows[i, :counts[i]] = neighbours of i within sqrt(radius2), in (cell, gid)
-        order; counts[i] > cap means row i overflowed (the caller retries with a larger
-        cap)."""
+    def scan_neighbours(pos, cell_x, cell_row, cell_start, shape, radius2, start, index,
+                        fill):
+        """The neighbours of every i within sqrt(radius2), in (cell, gid) order: without
+        `fill`, their number into start[i + 1]; with it, the neighbours themselves into
+        index[start[i]:start[i + 1]] (start the running sum of the counts)."""
         ncx = shape[0]
         ncy = shape[1]
         for i in numba.prange(pos.shape[0]):
             xi, yi, zi = load(pos, i, dim)
             c = 0
+            k = start[i]
             cx = cell_x[i]
             z0, z1, y0, y1 = neighbour_row_bounds(cell_row[i] % ncy, cell_row[i] // ncy,
                                                   shape)
@@ -154,47 +156,32 @@ def _scanner(dim):
                     j0, j1 = row_range(cell_start, ncx, cx, rz * ncy + ry)
                     for j in range(j0, j1):
                         if separation(pos, xi, yi, zi, j, dim)[3] <= radius2 and j != i:
-                            if c < cap:
-                                rows[i, c] = j
+                            if fill:
+                                index[k] = j
+                                k += ONE
                             c += 1
-            counts[i] = c
+            if not fill:
+                start[i + 1] = c
     return scan_neighbours
-
-
-@numba.njit(parallel=True, cache=True)
-def _compact_rows(rows, start, index):
-    for i in numba.prange(rows.shape[0]):
-        s = start[i]
-        for k in range(start[i + 1] - s):
-            index[s + k] = rows[i, k]
 
 
 class NeighbourListBuilder:
     """Verlet list in CSR form: the neighbours of i within `radius` (2h + skin) are
     index[start[i]:start[i+1]], in (cell, gid) order. Built once per sort and used by every
     pass of the step; valid while no particle has moved more than skin/2 since the sort.
-    One scan of the 3^D cells fills fixed-width rows; the width adapts to the largest
-    neighbour count seen, so an overflow (a rescan) is rare."""
-
-    def __init__(self, cap=64):
-        self.cap = cap
+    Two scans of the 3^D cells: the first counts each particle's neighbours, the second
+    writes them where the running sum of the counts puts them, so the list is built in
+    place, with no buffer of fixed-width rows."""
 
     def build(self, pos, cell_x, cell_row, cell_start, shape, radius):
         n = pos.shape[0]
-        counts = np.empty(n, dtype=np.int64)
         scan = _scanner(pos.shape[1])
-        while True:
-            rows = np.empty((n, self.cap), dtype=np.int32)
-            scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, self.cap,
-                 counts, rows)
-            most = int(counts.max()) if n else 0
-            if most <= self.cap:
-                break
-            self.cap = int(most * 1.25) + 8
         start = np.zeros(n + 1, dtype=np.uint64)
-        np.cumsum(counts, out=start[1:])
-        index = np.empty(start[-1], dtype=np.uint32)
-        _compact_rows(rows, start, index)
+        index = np.empty(0, dtype=np.uint32)
+        scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, start, index, False)
+        np.cumsum(start, out=start)
+        index = np.empty(int(start[-1]), dtype=np.uint32)
+        scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, start, index, True)
         return start, index
 
 
@@ -203,12 +190,10 @@ def index_sorted(grid, builder, particles, sorted_cell, from_sorted_positions=Fa
     positions the sort was made from (pos_sorted: the current positions, or, when
     `from_sorted_positions`, the stored ones of an earlier sort being rebuilt), the cell
     ranges and the neighbour list built from those positions."""
-    particles.arrays["cell_x"] = sorted_cell % grid.ncx
-    particles.arrays["cell_row"] = sorted_cell // grid.ncx
     if not from_sorted_positions:
         particles.pos_sorted[:] = particles.pos
     cell_start = grid.cell_start(sorted_cell)
-    nb_start, nb_index = builder.build(particles.pos_sorted, particles.cell_x,
-                                       particles.cell_row, cell_start, grid.shape3,
+    nb_start, nb_index = builder.build(particles.pos_sorted, sorted_cell % grid.ncx,
+                                       sorted_cell // grid.ncx, cell_start, grid.shape3,
                                        grid.cell)
     return cell_start, nb_start, nb_index

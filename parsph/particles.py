@@ -40,7 +40,7 @@ WORK_FIELDS = {
     "corr": (np.float64, ("DD",)),   # L = M^-1, row-major
     "conc": (np.float64, ()),
     "posdiv": (np.float64, ()),
-    "n_fluid_nb": (np.int64, ()),
+    "n_fluid_nb": (np.int32, ()),
     "wall_dist": (np.float64, ()),
     "kernel_sum": (np.float64, ()),
     "divu": (np.float64, ()),
@@ -49,8 +49,6 @@ WORK_FIELDS = {
     "dpsi": (np.float64, ()),
     "viscdt": (np.float64, ()),
     "ops_dt": (np.float64, ()),
-    "cell_x": (np.int64, ()),
-    "cell_row": (np.int64, ()),     # cz * ncy + cy (parsph.neighbors)
     "pos_n": (np.float64, ("D",)),       # state at t^n, for the corrector
     "vel_n": (np.float64, ("D",)),
     "rho_n": (np.float64, ()),

@@ -18,7 +18,7 @@ Sign conventions
   R_z(c) maps (x, y) -> (x cos c - y sin c, x sin c + y cos c).
 * 2-D (dim = 2): only "y" rotations and "x", "z" translations; the motion is exactly
   (bit for bit) :class:`~parsph.motion.TankMotion` with roll = the y angle, sway = x,
-  heave = z, which it delegates to.
+  heave = z, whose angle it takes and whose arithmetic kernels.rigid repeats.
 
 Velocities and accelerations are the exact time derivatives of the composed motion,
 v = R' (X - p) + s', a = R'' (X - p) + s'', with R' and R'' from the product rule and
@@ -34,6 +34,8 @@ import math
 
 import numpy as np
 
+from .kernels.record import RigidFrame
+from .kernels.rigid import place_rows, rotate_rows
 from .motion import Harmonic, RollTable, TankMotion
 
 __all__ = ["RigidMotion"]
@@ -200,17 +202,29 @@ class RigidMotion:
             out.append(acc if add is None else acc + add[i])
         return np.stack(out, axis=1)
 
+    def frame(self, t):
+        """The motion at time t as the kernels take it (kernels.record.RigidFrame)."""
+        t = float(t)
+        s, sd, sdd = self.offset(t)
+        if self.dim == 2:
+            th, om, al = self._planar.angle(t)
+            c, sn = math.cos(th), math.sin(th)
+            w2 = om * om
+            R = np.array([[c, -sn], [sn, c]])
+            V = np.array([[0.0, -om], [om, 0.0]])
+            A = np.array([[-w2, -al], [al, -w2]])
+        else:
+            R, V, A = self._matrices(t)
+        return RigidFrame(self.pivot, R, V, A, self.pivot + s, sd, sdd)
+
     def place(self, X, t):
         """(x, v, a), each (n, dim): world positions, velocities and accelerations of the
-        tank-frame points X at time t (exact derivatives, never drifting)."""
+        tank-frame points X at time t (exact derivatives, never drifting;
+        kernels.rigid.place_rows)."""
         X = self._points(X, "X")
-        if self.dim == 2:
-            return self._planar.place(X, t)
-        R, R1, R2 = self._matrices(t)
-        s, sd, sdd = self.offset(t)
-        d = [X[:, i] - self.pivot[i] for i in range(3)]
-        return (self._apply(R, d, self.pivot + s), self._apply(R1, d, sd),
-                self._apply(R2, d, sdd))
+        x, v, a = np.empty_like(X), np.empty_like(X), np.empty_like(X)
+        place_rows(np.arange(len(X)), X, self.frame(t), True, x, v, a)
+        return x, v, a
 
     def to_tank_frame(self, x, t):
         """Inverse of :meth:`place` for positions: X = R^T (x - p - s) + p."""
@@ -225,9 +239,9 @@ class RigidMotion:
     def rotate_vectors(self, n, t):
         """Tank-frame vectors (e.g. wall normals) to the world frame: R n, (n, dim)."""
         n = self._points(n, "n")
-        if self.dim == 2:
-            return self._planar.rotate_vectors(n, t)
-        return self._apply(self._matrices(t)[0], [n[:, i] for i in range(3)])
+        out = np.empty_like(n)
+        rotate_rows(np.arange(len(n)), n, self.frame(t).R, out)
+        return out
 
     def swept_bounds(self, X):
         """(lo, hi), length-dim arrays bounding every world position the tank-frame points

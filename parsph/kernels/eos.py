@@ -54,10 +54,10 @@ def root_minus_one(x, series):
     return (1.0 + x) ** series[0] - 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(parallel=True, cache=True)
 def tait_pressure(rho, rho0, B, gamma, out):
     """out[i] = B((rho_i/rho0)^gamma - 1) for every particle."""
-    for i in range(rho.shape[0]):
+    for i in numba.prange(rho.shape[0]):
         out[i] = B * ((rho[i] / rho0) ** gamma - 1.0)
 
 

@@ -16,7 +16,7 @@ from numba import prange
 
 from . import FLUID, INNER, WALL
 from .eos import root_minus_one
-from .space import FLUID_ONLY, WALL_ONLY, dot, load, pair, separation, store
+from .space import FLUID_ONLY, WALL_ONLY, dot, load, pair, particle_volume, separation, store
 from .wendland import wendland_f, wendland_w
 
 
@@ -314,7 +314,7 @@ def interaction(dim, terms):
         B = kc.B
         volume = np.empty(pos.shape[0])
         for j in prange(pos.shape[0]):
-            volume[j] = mass[j] / rho[j] if kind[j] == FLUID else 0.0
+            volume[j] = particle_volume(mass, rho, kind, j, False)
         for i in prange(pos.shape[0]):
             if kind[i] != FLUID:
                 continue

@@ -30,16 +30,18 @@ import math
 from types import SimpleNamespace
 
 import numba
+import numpy as np
 from numba import prange
 
 from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
-from .space import FLUID_ONLY, FLUID_OR_WALL, dot, load, pair, separation, store
+from .space import (FLUID_ONLY, FLUID_OR_WALL, dot, load, pair, particle_volume, separation,
+                    store)
 from .wendland import wendland_f, wendland_w
 
 
 @functools.cache
 def build(dim):
-    @numba.njit(parallel=True, cache=True)
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def pressure_sweep(P, nb, kc, dt, rhoref, S, switch, X):
         """<div u>^F and p_VEM for every fluid particle (into X.divu_fluid, X.p_vem; X a
         kernels.record.SchemePressures); when switch.with_vcs / switch.with_vem2 (a
@@ -49,7 +51,10 @@ def build(dim):
         switch.solve_wall_vicinity) and wall conditions; a particle without neighbours
         under option A (zero diagonal) keeps p_VEM-II = 0. S: the kernel sum and the
         fluid-and-wall divergence of the surface pass. The vicinity condition
-        (SURFACE_VICINITY) needs the new inner values: `ppe_vicinity`."""
+        (SURFACE_VICINITY) needs the new inner values: `ppe_vicinity`. V_j is formed once
+        per particle, and a * b + c contracted into fused multiply-adds (docs/theory.md
+        §4.5; the coefficients of `ppe_coefficients`, which must be symmetric bit for bit,
+        are not)."""
         pos = P.pos
         vel = P.vel
         rho = P.rho
@@ -75,6 +80,9 @@ def build(dim):
         d_vcs = 1.0 / (rhoref * c0 * c0 * dt * dt)
         d_vem2 = vem2_diagonal / (kc.rho0 * c0 * c0 * dt * dt)
         c2dt = c0 * c0 * dt
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = particle_volume(mass, rho, kind, j, False)
         for i in prange(pos.shape[0]):
             ki = kind[i]
             xi, yi, zi = load(pos, i, dim)
@@ -115,8 +123,8 @@ def build(dim):
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
                 if kj == FLUID:
                     uxj, uyj, uzj = load(vel, j, dim)
-                    dv -= mass[j] / rho[j] * fr * dot(uxi - uxj, uyi - uyj, uzi - uzj,
-                                                      dx, dy, dz, dim)
+                    dv -= volume[j] * fr * dot(uxi - uxj, uyi - uyj, uzi - uzj, dx, dy, dz,
+                                               dim)
                 rs = rhoi + rho[j]
                 a = 8.0 * mass[j] / (rs * rs) * (-fr)      # (-r . grad W)/r^2 = -F
                 a_sum += a

@@ -11,7 +11,8 @@ tuples, which numba passes by value and unpacks at compile time):
 - `StepStart`: the state at t^n that the predictor and the corrector start from;
 - `SurfaceFields`: the start-of-step sums of the first surface pass;
 - `SchemePressures`: the pressures of VEM, VEM+ and VCS and their sweep's new values,
-  `SweepSwitches` which of them a sweep computes and how.
+  `SweepSwitches` which of them a sweep computes and how;
+- `RigidFrame`: the tank's rigid motion at one instant (kernels.rigid).
 
 Inside a parallel kernel each field a loop writes is bound to a name of its own before
 the loop, one per line (`conc = S.conc`): numba 0.68's parfors lose the writes into
@@ -93,7 +94,7 @@ StepStart = namedtuple("StepStart", ["pos", "vel", "rho", "psi"])
 SurfaceFields = namedtuple("SurfaceFields", [
     "conc",        # (n,) kernel sum C of the volumes [-]
     "posdiv",      # (n,) position divergence <div r> [-]
-    "n_fluid_nb",  # (n,) int64: fluid neighbours within 2h
+    "n_fluid_nb",  # (n,) int32: fluid neighbours within 2h
     "wall_dist",   # (n,) distance to the nearest wall particle [m]
     "kernel_sum",  # (n,) sum_j m_j W_ij + m_F W(0) [kg/m^3]
     "divu",        # (n,) <div u> over fluid and wall neighbours [1/s]
@@ -114,4 +115,14 @@ SweepSwitches = namedtuple("SweepSwitches", [
     "source_all",           # VEM+ source from <div u> over fluid and walls, not fluid only
     "solve_wall_vicinity",  # solve p_VEM-II on WALL_VICINITY instead of holding it at 0
     "diagonal",             # multiplier of the weakly-compressible diagonal d (1 or 0) [-]
+])
+
+RigidFrame = namedtuple("RigidFrame", [
+    "pivot",       # (D,) centre of rotation, tank frame [m]
+    "R",           # (D, D) rotation [-]
+    "vel_matrix",  # (D, D) 3-D: R' [1/s]; 2-D: omega J, applied to R (X - p)
+    "acc_matrix",  # (D, D) 3-D: R'' [1/s^2]; 2-D: alpha J - omega^2 I, applied to R (X - p)
+    "shift",       # (D,) p + s [m]
+    "vel_shift",   # (D,) s' [m/s]
+    "acc_shift",   # (D,) s'' [m/s^2]
 ])

@@ -20,10 +20,11 @@ import math
 from types import SimpleNamespace
 
 import numba
+import numpy as np
 from numba import prange
 
 from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL_VICINITY
-from .space import FLUID_OR_WALL, dot, load, pair, store
+from .space import FLUID_OR_WALL, dot, load, pair, particle_volume, store
 from .wendland import wendland_f, wendland_w
 
 C_AD = 0.1
@@ -32,10 +33,11 @@ COS30 = math.cos(math.pi / 6.0)
 
 @functools.cache
 def build(dim):
-    @numba.njit(parallel=True, cache=True)
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def ops_shift(P, ops_dt, nb, kc, dt, shift):
         """shift_i = dr_i of OPS above, from P (its categories and normals) and the time
-        scales ops_dt; 0 for walls."""
+        scales ops_dt; 0 for walls. V_j is formed once per particle, and a * b + c
+        contracted into fused multiply-adds (docs/theory.md §4.5)."""
         pos = P.pos
         rho = P.rho
         mass = P.mass
@@ -47,6 +49,10 @@ def build(dim):
         h = kc.h
         cap = kc.shift_cap
         coef = -0.5 * h * h * dt / C_AD
+        inv_w_dp = 1.0 / kc.w_dp
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = particle_volume(mass, rho, kind, j, True)
         for i in prange(pos.shape[0]):
             store(shift, i, 0.0, 0.0, 0.0, dim)
             if kind[i] != FLUID:
@@ -69,10 +75,10 @@ def build(dim):
                     continue
                 kj = kind[j]
                 r = math.sqrt(r2)
-                q = wendland_w(r, kc.inv_h, kc.w_a) / kc.w_dp
+                q = wendland_w(r, kc.inv_h, kc.w_a) * inv_w_dp
                 q2 = q * q
                 w = 0.2 * q2 * q2
-                fr = wendland_f(r, kc.inv_h, kc.f_coef) * mass[j] / rho[j]
+                fr = wendland_f(r, kc.inv_h, kc.f_coef) * volume[j]
                 weight = 1.0 + w if ci == INNER else w
                 sx += fr * dx * weight
                 sy += fr * dy * weight

@@ -86,3 +86,14 @@ def pair(pos, kind, nb_index, k, xi, yi, zi, support2, accept, dim):
         return False, j, 0.0, 0.0, 0.0, 0.0
     dx, dy, dz, r2 = separation(pos, xi, yi, zi, j, dim)
     return r2 <= support2 and r2 >= 1e-18, j, dx, dy, dz, r2
+
+
+@numba.njit(cache=True, inline="always")
+def particle_volume(mass, rho, kind, j, with_walls):
+    """V_j = m_j / rho_j of a fluid particle, and of a wall particle when `with_walls`
+    (its dummy density); 0 for any other [m^D]. The pair loops form it once per
+    particle, in a prologue, instead of dividing once per pair."""
+    kj = kind[j]
+    if kj == FLUID or (with_walls and kj == WALL):
+        return mass[j] / rho[j]
+    return 0.0

@@ -11,10 +11,12 @@ import math
 from types import SimpleNamespace
 
 import numba
+import numpy as np
 from numba import prange
 
 from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
-from .space import FLUID_ONLY, FLUID_OR_WALL, apply_matrix, dot, load, pair, separation, store
+from .space import (FLUID_ONLY, FLUID_OR_WALL, WALL_ONLY, apply_matrix, dot, load, pair,
+                    particle_volume, separation, store)
 from .wendland import wendland_f, wendland_w
 
 COS45 = math.sqrt(0.5)
@@ -60,9 +62,52 @@ def invert_moment_matrix(m11, m12, m13, m22, m23, m33, corr, i, dim):
         corr[i, 3] = 0.0
 
 
+@numba.njit(cache=True, inline="always")
+def first_pass_sums(P, volume, nb, kc, i, xi, yi, zi, uxi, uyi, uzi, sums, accept, full,
+                    dim):
+    """The pair sums of `surface_pass_a` for particle i over its neighbours of the kinds
+    `accept` takes, added to `sums` = (m11, m12, m13, m22, m23, m33, c, pd, nf, wd, ks, dv):
+    the moment matrix, C, posdiv, the fluid-neighbour count and the nearest wall (only
+    when `full`, a constant: a fluid i), the kernel sum and <div u> (always)."""
+    m11, m12, m13, m22, m23, m33, c, pd, nf, wd, ks, dv = sums
+    pos = P.pos
+    vel = P.vel
+    mass = P.mass
+    kind = P.kind
+    nb_start = nb.start
+    nb_index = nb.index
+    for k in range(nb_start[i], nb_start[i + 1]):
+        ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
+                                     accept, dim)
+        if not ok:
+            continue
+        r = math.sqrt(r2)
+        w = wendland_w(r, kc.inv_h, kc.w_a)
+        vf = volume[j] * wendland_f(r, kc.inv_h, kc.f_coef)
+        ks += mass[j] * w
+        uxj, uyj, uzj = load(vel, j, dim)
+        dv -= vf * dot(uxi - uxj, uyi - uyj, uzi - uzj, dx, dy, dz, dim)
+        if full:
+            # in 2-D the (x, z) matrix is held in m11, m13, m33
+            m11 -= vf * dx * dx
+            m13 -= vf * dx * dz
+            m33 -= vf * dz * dz
+            if dim == 3:
+                m12 -= vf * dx * dy
+                m22 -= vf * dy * dy
+                m23 -= vf * dy * dz
+            c += volume[j] * w
+            pd -= vf * r2
+            if accept == FLUID_ONLY:
+                nf += 1
+            elif r < wd:
+                wd = r
+    return m11, m12, m13, m22, m23, m33, c, pd, nf, wd, ks, dv
+
+
 @functools.cache
 def build(dim):
-    @numba.njit(parallel=True, cache=True)
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def surface_pass_a(P, nb, kc, include_walls, S):
         """Per particle i, over fluid and wall neighbours j with V_j = m_j/rho_j, into P.corr
         and S (kernels.record.SurfaceFields):
@@ -76,6 +121,11 @@ def build(dim):
           divu_i = <div u>_i = -sum_j V_j u_ij . grad W_ij  [1/s]
         corr, conc, posdiv, n_fluid_nb and wall_dist for fluid particles; kernel_sum and
         divu for fluid particles, and for wall particles too when include_walls.
+
+        As in the fluid interaction (docs/theory.md §4.5): V_j formed once per particle,
+        V_j F once per pair, a fluid i's fluid and wall neighbours summed in two loops, and
+        a * b + c contracted into fused multiply-adds. A wall i (include_walls) sums its
+        neighbours in one loop, so a fluid particle's values do not depend on include_walls.
         """
         pos = P.pos
         vel = P.vel
@@ -89,10 +139,11 @@ def build(dim):
         wall_dist = S.wall_dist
         kernel_sum = S.kernel_sum
         divu = S.divu
-        nb_start = nb.start
-        nb_index = nb.index
         w0 = kc.w_a
         mass_fluid = kc.mass_fluid
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = particle_volume(mass, rho, kind, j, True)
         for i in prange(pos.shape[0]):
             ki = kind[i]
             if ki != FLUID:
@@ -101,46 +152,16 @@ def build(dim):
                     continue
             xi, yi, zi = load(pos, i, dim)
             uxi, uyi, uzi = load(vel, i, dim)
-            m11 = 0.0
-            m12 = 0.0
-            m13 = 0.0
-            m22 = 0.0
-            m23 = 0.0
-            m33 = 0.0
-            c = 0.0
-            pd = 0.0
-            nf = 0
-            wd = 1e30
-            ks = 0.0
-            dv = 0.0
-            for k in range(nb_start[i], nb_start[i + 1]):
-                ok, j, dx, dy, dz, r2 = pair(pos, kind, nb_index, k, xi, yi, zi, kc.support2,
-                                             FLUID_OR_WALL, dim)
-                if not ok:
-                    continue
-                kj = kind[j]
-                r = math.sqrt(r2)
-                w = wendland_w(r, kc.inv_h, kc.w_a)
-                fr = wendland_f(r, kc.inv_h, kc.f_coef)
-                vj = mass[j] / rho[j]
-                ks += mass[j] * w
-                uxj, uyj, uzj = load(vel, j, dim)
-                dv -= vj * fr * dot(uxi - uxj, uyi - uyj, uzi - uzj, dx, dy, dz, dim)
-                if ki == FLUID:
-                    # in 2-D the (x, z) matrix is held in m11, m13, m33
-                    m11 -= vj * fr * dx * dx
-                    m13 -= vj * fr * dx * dz
-                    m33 -= vj * fr * dz * dz
-                    if dim == 3:
-                        m12 -= vj * fr * dx * dy
-                        m22 -= vj * fr * dy * dy
-                        m23 -= vj * fr * dy * dz
-                    c += vj * w
-                    pd -= vj * fr * r2
-                    if kj == FLUID:
-                        nf += 1
-                    elif r < wd:
-                        wd = r
+            sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 1e30, 0.0, 0.0)
+            if ki == FLUID:
+                sums = first_pass_sums(P, volume, nb, kc, i, xi, yi, zi, uxi, uyi, uzi,
+                                       sums, FLUID_ONLY, True, dim)
+                sums = first_pass_sums(P, volume, nb, kc, i, xi, yi, zi, uxi, uyi, uzi,
+                                       sums, WALL_ONLY, True, dim)
+            else:
+                sums = first_pass_sums(P, volume, nb, kc, i, xi, yi, zi, uxi, uyi, uzi,
+                                       sums, FLUID_OR_WALL, False, dim)
+            m11, m12, m13, m22, m23, m33, c, pd, nf, wd, ks, dv = sums
             kernel_sum[i] = ks + mass_fluid * w0
             divu[i] = dv
             if ki == FLUID:
@@ -150,7 +171,7 @@ def build(dim):
                 n_fluid_nb[i] = nf
                 wall_dist[i] = wd
 
-    @numba.njit(parallel=True, cache=True)
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def surface_pass_b(P, S, n0, nb, kc):
         """Into P.normal and P.cat, from P.corr and S (the first pass): fluid normals
         n_i = -grad C_i / |grad C_i|, grad C_i = sum_j (C_j - C_i) V_j L_i grad W (0 where
@@ -160,7 +181,8 @@ def build(dim):
           candidate_low <= posdiv < candidate_high -> candidate;  else -> INNER;
           a candidate becomes INNER if a fluid neighbour j lies in the 45° cone around n_i,
           or r_ij >= sqrt(2) h and |r_j - (r_i + h n_i)| < h; otherwise FREE_SURFACE.
-        Wall particles get WALL_VICINITY and keep their (geometric) normal.
+        Wall particles get WALL_VICINITY and keep their (geometric) normal. V_j = m_j/rho_j
+        is formed once per particle, and a * b + c contracted as in surface_pass_a.
         """
         pos = P.pos
         rho = P.rho
@@ -177,6 +199,9 @@ def build(dim):
         h = kc.h
         sqrt2h = math.sqrt(2.0) * h
         h2 = h * h
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = particle_volume(mass, rho, kind, j, True)
         for i in prange(pos.shape[0]):
             if kind[i] == WALL:
                 cat[i] = WALL_VICINITY
@@ -194,7 +219,7 @@ def build(dim):
                 if not ok:
                     continue
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
-                s = (conc[j] - ci) * mass[j] / rho[j] * fr
+                s = (conc[j] - ci) * volume[j] * fr
                 gx += s * dx
                 gy += s * dy
                 gz += s * dz

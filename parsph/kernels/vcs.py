@@ -20,20 +20,22 @@ import math
 from types import SimpleNamespace
 
 import numba
+import numpy as np
 from numba import prange
 
 from . import FLUID, INNER, SPLASH
-from .space import FLUID_OR_WALL, apply_matrix, dot, load, pair, store
+from .space import FLUID_OR_WALL, apply_matrix, dot, load, pair, particle_volume, store
 from .wendland import wendland_f
 
 
 @functools.cache
 def build(dim):
-    @numba.njit(parallel=True, cache=True)
+    @numba.njit(parallel=True, cache=True, fastmath={"contract"})
     def corrective_terms(P, nb, kc, with_vem, p_corr, corrected_gradient, with_vcs, p_vcs,
                          dt, acc_vem, shift):
         """acc_vem of the corrective pressure p_corr (with_vem) and the VCS shift of p_vcs
-        (with_vcs), the formulas above; both 0 for walls."""
+        (with_vcs), the formulas above; both 0 for walls. V_j is formed once per particle,
+        and a * b + c contracted into fused multiply-adds (docs/theory.md §4.5)."""
         pos = P.pos
         rho = P.rho
         mass = P.mass
@@ -43,6 +45,9 @@ def build(dim):
         nb_start = nb.start
         nb_index = nb.index
         cap = kc.shift_cap
+        volume = np.empty(pos.shape[0])
+        for j in prange(pos.shape[0]):
+            volume[j] = particle_volume(mass, rho, kind, j, True)
         for i in prange(pos.shape[0]):
             store(acc_vem, i, 0.0, 0.0, 0.0, dim)
             store(shift, i, 0.0, 0.0, 0.0, dim)
@@ -66,7 +71,7 @@ def build(dim):
                     continue
                 kj = kind[j]
                 fr = wendland_f(math.sqrt(r2), kc.inv_h, kc.f_coef)
-                vj = mass[j] / rho[j]
+                vj = volume[j]
                 if with_vem and kj == FLUID:
                     pp = p_corr[j] - pc if (tic or corrected_gradient) else pc + p_corr[j]
                     c = -vj * pp / rhoi * fr
