@@ -31,7 +31,7 @@ def pairs_in_support(s):
     """Fluid-particle pairs the fluid interaction evaluates: fluid or wall neighbours
     within 2h (from the neighbour list, any dimension)."""
     p = s.p
-    return _count(p.pos, p.kind, *s.cells(), s.kc.support2)
+    return _count(p.pos, p.kind, *s.cells()[:2], s.kc.support2)
 
 
 @numba.njit(cache=True)

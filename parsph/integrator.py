@@ -89,6 +89,7 @@ class Solver:
         self.n0 = 0
         self.box = (np.array(self.grid.origin), np.array(self.grid.upper))
         self.n_sorts = 0
+        self.index_rows()     # (the walls are placed before the first sort)
         self.place_walls(self.time)
         self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
         self.preinteraction()
@@ -102,11 +103,12 @@ class Solver:
 
     def cells(self):
         """The neighbour list (kernels.record.Neighbours) every pass of the step iterates."""
-        return Neighbours(self.domain.nb_start, self.domain.nb_index)
+        return Neighbours(self.domain.nb_start, self.domain.nb_index, self.fluid_rows,
+                          self.wall_rows)
 
     def place_walls(self, t):
         p = self.p
-        walls = np.flatnonzero(p.kind == WALL)
+        walls = self.wall_rows
         if self.motion.is_moving:
             frame = self.motion.frame(t)
             place_rows(walls, p.pos_ref, frame, self.d.wall_acceleration, p.pos, p.vel,
@@ -120,6 +122,15 @@ class Solver:
         self.n_sorts += 1
         self.domain.sort(self.p, BETWEEN_STEPS if between_steps else None,
                          from_sorted_positions)
+        self.index_rows()
+
+    def index_rows(self):
+        """The rows of each kind, and the owned ones, for the kernels and reductions until
+        the next sort (kinds change only where a particle is lost, and a sort follows)."""
+        self.fluid_rows = np.flatnonzero(self.p.kind == FLUID)
+        self.wall_rows = np.flatnonzero(self.p.kind == WALL)
+        self.owned_all = self.owned_rows()
+        self.owned_fluid = self.owned_rows(FLUID)
 
     def owned_rows(self, kind=None):
         """Indices of the particles this rank owns (of one kind, if given)."""
@@ -136,7 +147,7 @@ class Solver:
         list of the last sort holds every pair closer than 2h."""
         p = self.p
         # halo positions may be stale until refreshed
-        local = largest_distance(self.owned_rows(), p.pos, p.pos_sorted)
+        local = largest_distance(self.owned_all, p.pos, p.pos_sorted)
         return self.domain.allmax(local) > 0.5 * (self.d.cell_size - self.d.support)
 
     def preinteraction(self, include_walls=False):
@@ -146,8 +157,8 @@ class Solver:
         P, S, nb = p.view(), p.surface_fields(), self.cells()
         k.surface_pass_a(P, nb, self.kc, include_walls, S)
         self.domain.refresh(p, "conc")
-        fluid = p.kind[self.domain.owned(p)] == FLUID
-        local_n0 = int(p.n_fluid_nb[self.domain.owned(p)][fluid].max()) if fluid.any() else 0
+        fluid = self.owned_fluid
+        local_n0 = int(p.n_fluid_nb[fluid].max()) if len(fluid) else 0
         self.n0 = self.domain.allmax(local_n0)
         k.surface_pass_b(P, S, float(self.n0), nb, self.kc)
         self.domain.refresh(p, "cat", "normal")
@@ -258,7 +269,7 @@ class Solver:
 
     def cfl_dt(self):
         p, d = self.p, self.d
-        fluid = self.owned_rows(FLUID)
+        fluid = self.owned_fluid
         ace_max = largest_norm(fluid, p.acc)
         vel_max = largest_norm(fluid, p.vel)
         visc_max = largest(fluid, p.viscdt)

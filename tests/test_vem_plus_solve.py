@@ -58,7 +58,7 @@ def solve(tank, b, x0=None, tol=1e-10, d=0.0):
 
 def test_the_operator_is_symmetric_and_leaves_walls_out(tank):
     s, coef, diag, unknown, _ = tank
-    nb_start, nb_index = s.cells()
+    nb_start, nb_index = s.cells()[:2]
     rows = np.repeat(np.arange(s.p.n), np.diff(nb_start).astype(np.int64))  # uint64 row starts
     a = {}
     for i, j, c in zip(rows, nb_index, coef):

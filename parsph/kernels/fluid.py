@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, INNER, WALL
+from . import FLUID, INNER
 from .eos import root_minus_one
 from .space import FLUID_ONLY, WALL_ONLY, dot, load, pair, particle_volume, separation, store
 from .wendland import wendland_f, wendland_w
@@ -145,9 +145,9 @@ def build(dim):
         wall_acc = P.wall_acc
         nb_start = nb.start
         nb_index = nb.index
-        for b in prange(pos.shape[0]):
-            if kind[b] != WALL:
-                continue
+        walls = nb.wall
+        for row in prange(walls.shape[0]):
+            b = walls[row]
             xb, yb, zb = load(pos, b, dim)
             ax, ay, az = load(wall_acc, b, dim)
             gbx = kc.gx - ax
@@ -315,9 +315,9 @@ def interaction(dim, terms):
         volume = np.empty(pos.shape[0])
         for j in prange(pos.shape[0]):
             volume[j] = particle_volume(mass, rho, kind, j, False)
-        for i in prange(pos.shape[0]):
-            if kind[i] != FLUID:
-                continue
+        fluid = nb.fluid
+        for row in prange(fluid.shape[0]):
+            i = fluid[row]
             xi, yi, zi = load(pos, i, dim)
             uxi, uyi, uzi = load(vel, i, dim)
             rhoi = rho[i]

@@ -5,7 +5,8 @@ tuples, which numba passes by value and unpacks at compile time):
   parsph.config.Derived (`integrator.kernel_record`), read as `kc.h`, `kc.c0`, ...;
 - `Particles`: the per-particle fields a pair loop reads of a particle and of its
   neighbours (`ParticleSet.view()`), read as `P.pos`, `P.rho`, ...;
-- `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`);
+- `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`) and the rows of
+  each kind (`nb.fluid`, `nb.wall`);
 - `InteractionTerms`: which optional terms a fluid-interaction kernel is compiled with;
 - `Rates`: what the fluid interaction computes and the time integration consumes;
 - `StepStart`: the state at t^n that the predictor and the corrector start from;
@@ -72,7 +73,9 @@ Particles = namedtuple("Particles", [
 Neighbours = namedtuple("Neighbours", [
     "start",     # (n + 1,) uint64: i's neighbours are index[start[i]:start[i + 1]]
     "index",     # uint32, in (cell, gid) order (unsigned: see kernels.space.pair)
-])
+    "fluid",     # int64 rows of the fluid particles, ascending: a prange over them gives
+    "wall",      # each thread its share of the work (the rows of one kind are not spread
+])               # evenly over the index range); int64 rows of the wall particles
 
 InteractionTerms = namedtuple("InteractionTerms", [
     "hpdc",                  # the HPDC terms of the momentum and of dpsi/dt

@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
+from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL_VICINITY
 from .space import (FLUID_ONLY, FLUID_OR_WALL, WALL_ONLY, apply_matrix, dot, load, pair,
                     particle_volume, separation, store)
 from .wendland import wendland_f, wendland_w
@@ -145,11 +145,15 @@ def build(dim):
         for j in prange(pos.shape[0]):
             volume[j] = particle_volume(mass, rho, kind, j, True)
         for i in prange(pos.shape[0]):
-            ki = kind[i]
-            if ki != FLUID:
+            if kind[i] != FLUID:
                 conc[i] = 0.0   # walls count as C = 0 in the fluid normals (§8.3 quirk)
-                if not (include_walls and ki == WALL):
-                    continue
+        fluid = nb.fluid
+        walls = nb.wall
+        n_fluid = fluid.shape[0]
+        n_rows = n_fluid + (walls.shape[0] if include_walls else 0)
+        for row in prange(n_rows):
+            i = fluid[row] if row < n_fluid else walls[row - n_fluid]
+            ki = kind[i]
             xi, yi, zi = load(pos, i, dim)
             uxi, uyi, uzi = load(vel, i, dim)
             sums = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 1e30, 0.0, 0.0)
@@ -202,12 +206,12 @@ def build(dim):
         volume = np.empty(pos.shape[0])
         for j in prange(pos.shape[0]):
             volume[j] = particle_volume(mass, rho, kind, j, True)
-        for i in prange(pos.shape[0]):
-            if kind[i] == WALL:
-                cat[i] = WALL_VICINITY
-                continue
-            if kind[i] != FLUID:
-                continue
+        walls = nb.wall
+        for row in prange(walls.shape[0]):
+            cat[walls[row]] = WALL_VICINITY
+        fluid = nb.fluid
+        for row in prange(fluid.shape[0]):
+            i = fluid[row]
             xi, yi, zi = load(pos, i, dim)
             ci = conc[i]
             gx = 0.0
