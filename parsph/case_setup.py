@@ -11,6 +11,8 @@ from .config import derive as case_derive
 from .kernels import FLUID, WALL
 from .motion import Harmonic, RollTable
 from .neighbors import CellGrid
+from .parallel.decomposition import (DecompositionError, bisect, layout_counts,
+                                     local_layer_work, particle_work)
 from .particles import ParticleSet
 from .rigid_motion import RigidMotion
 
@@ -98,15 +100,31 @@ def tank_geometry(case: Case):
 
 def check_case_inputs(case: Case, ranks: int = 1) -> None:
     """Everything about a case that can be wrong beyond its keys (the motion table, the
-    fill, more MPI ranks than slabs), checked before a run creates any file: CaseError
-    naming the key or quantity."""
+    fill, more MPI ranks than the cells can be shared between), checked before a run
+    creates any file: CaseError naming the key or quantity."""
     motion = build_motion(case)
     walls, _, fluid = tank_geometry(case)
-    grid = build_grid(case, case_derive(case), np.concatenate([fluid, walls]), motion)
-    if grid.ncx < ranks:
-        raise CaseError(f"{ranks} MPI ranks but the case has only {grid.ncx} cell columns "
-                        f"(one slab each at least): use at most {grid.ncx} ranks, or a "
-                        f"smaller particles.dp")
+    points = np.concatenate([fluid, walls])
+    grid = build_grid(case, case_derive(case), points, motion)
+    if ranks > 1:
+        plan_layout(case, grid, motion.place(points, 0.0)[0], len(fluid), ranks)
+
+
+def plan_layout(case: Case, grid: CellGrid, pos: np.ndarray, n_fluid: int, ranks: int):
+    """(blocks, layout counts) of `ranks` ranks sharing the particles at positions `pos`
+    (the first n_fluid of them fluid) by the case's parallel.decomposition: what the MPI
+    domain's first sort will cut. CaseError if the grid cannot be shared that way."""
+    kind = np.full(len(pos), WALL, dtype=np.int8)
+    kind[:n_fluid] = FLUID
+    coords = grid.cell_coords(pos)
+    work = particle_work(kind, grid.dim)
+    method = case.parallel.decomposition
+    try:
+        blocks = bisect(grid.counts, ranks, local_layer_work(coords, work), method)
+    except DecompositionError as e:
+        raise CaseError(f"parallel.decomposition = {method!r}: {e} (particles.dp sets the "
+                        f"cell grid)") from None
+    return blocks, layout_counts(blocks, grid.counts, coords, work)
 
 
 def tank_bottom(case: Case) -> float:

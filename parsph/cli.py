@@ -33,7 +33,8 @@ def _parser():
     rs.add_argument("out", help="output directory of the run")
     rs.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="change a key that may change on restart: time.t_end, "
-                    "time.max_steps, time.wall_budget, output.*, checkpoint.* (repeatable)")
+                    "time.max_steps, time.wall_budget, output.*, checkpoint.*, parallel.* "
+                    "(repeatable)")
     rs.add_argument("--t-end", type=float, help="new simulated end time [s]")
     rs.add_argument("--new-timeseries", action="store_true", help="start a new "
                     "timeseries.h5 from the checkpoint on (the old one is kept beside it as "
@@ -46,6 +47,9 @@ def _parser():
     i = sub.add_parser("info", help="print the resolved case, derived constants, counts")
     i.add_argument("case")
     i.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    i.add_argument("--ranks", type=int, metavar="P", help="also print how P MPI ranks would "
+                   "share the particles at t = 0 (parallel.decomposition): each rank's box, "
+                   "owned and halo particles, neighbour ranks, and the work imbalance")
     d = sub.add_parser("diff", help="compare two particle-state files field by field; exit 0 "
                        "only if all fields are bit-identical")
     d.add_argument("a")
@@ -54,17 +58,23 @@ def _parser():
 
 
 def cmd_info(args):
-    from .case_setup import build_grid, build_motion, tank_geometry
+    from .case_setup import build_grid, build_motion, plan_layout, tank_geometry
     from .config import lattice_rounding
     from .kernels.wendland import kernel_constants
     from .schemes import active_schemes, scheme_label
     from .simulation import resolved_case_toml
+    if args.ranks is not None and args.ranks < 1:
+        raise CaseError(f"--ranks {args.ranks}: at least 1")
     case = load_case(args.case, args.set)
     d = derive(case)
     walls, _, fluid = tank_geometry(case)
     motion = build_motion(case)
     import numpy as np
     grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
+    layout = None
+    if args.ranks is not None:    # (before any output: a rank count that fails prints none)
+        layout = plan_layout(case, grid, motion.place(np.concatenate([fluid, walls]), 0.0)[0],
+                             len(fluid), args.ranks)
     print(resolved_case_toml(case))
     n = len(fluid) + len(walls)
     dt_est = d.dt_sound
@@ -91,7 +101,31 @@ def cmd_info(args):
     print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
           f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
     print(f"# estimated work: {steps * n:.3g} particle-steps")
+    if layout is not None:
+        print_layout(case, grid, *layout)
     return 0
+
+
+def print_layout(case, grid, blocks, lc):
+    """The figures of parallel.decomposition.layout_counts, as comment lines."""
+    import numpy as np
+    ranks = blocks.size
+    method = case.parallel.decomposition
+    axes = "xz" if grid.dim == 2 else "xyz"
+    print(f"# decomposition ({method}) on {ranks} rank(s): work imbalance (largest rank's "
+          f"work / mean) {lc.imbalance:.3f}; halo / owned particles {lc.halo.sum()} / "
+          f"{lc.owned.sum()} = {lc.halo.sum() / max(lc.owned.sum(), 1):.3f}; neighbour "
+          f"ranks per rank up to {max(len(q) for q in lc.neighbours)}")
+    shown = range(ranks) if ranks <= 64 else (0, ranks - 1)
+    for r in shown:
+        box = ", ".join(f"{a} {lo}-{hi - 1}" for a, lo, hi in
+                        zip(axes, blocks.lo[r], blocks.hi[r]))
+        print(f"#   rank {r}: cells {box}; owned {lc.owned[r]}, halo {lc.halo[r]}, "
+              f"{len(lc.neighbours[r])} neighbour ranks")
+    if ranks > 64:
+        for name, v in (("owned", lc.owned), ("halo", lc.halo),
+                        ("neighbour ranks", np.array([len(q) for q in lc.neighbours]))):
+            print(f"#   {name} per rank: min {v.min()}, mean {v.mean():.1f}, max {v.max()}")
 
 
 def check_out_dir(path):

@@ -267,6 +267,19 @@ class LimitsSection:
 
 
 @dataclass(frozen=True)
+class ParallelSection:
+    decomposition: str = _key("rcb", "-", "How the cell grid is shared between MPI ranks: "
+                              "\"rcb\" (recursive coordinate bisection: each box is cut in "
+                              "two, balancing the work, across the axis where the cut "
+                              "leaves the smallest halos) or \"slabs\" (every cut across "
+                              "x). Results do not depend on it, bit for "
+                              "bit; it may change on restart.", choices=("rcb", "slabs"))
+    rebalance_threshold: float = _key(1.05, "-", "The boxes are cut again when the largest "
+                                      "rank's work exceeds this multiple of the mean "
+                                      "(checked at every sort).", minimum=1.0)
+
+
+@dataclass(frozen=True)
 class ProbeSection:
     name: str = _key("probe", "-", "Name; the time series gets `pressure_<name>`.")
     x: float = _key(0.0, "m", "Tank-frame x of the pressure probe.")
@@ -305,6 +318,7 @@ class Case:
     fluid: FluidSection = field(default_factory=FluidSection)
     motion: MotionSection = field(default_factory=MotionSection)
     limits: LimitsSection = field(default_factory=LimitsSection)
+    parallel: ParallelSection = field(default_factory=ParallelSection)
     probes: tuple = ()   # of ProbeSection, TOML [[probes]]
     gauges: tuple = ()   # of GaugeSection, TOML [[gauges]]
     obstacles: tuple = ()   # of ObstacleSection, TOML [[obstacles]]
@@ -821,8 +835,8 @@ def case_reference_markdown() -> str:
                "checkpoint": "Restart files OUT/checkpoints/ckpt_<step>.h5 (parallel HDF5). "
                              "A run also checkpoints and exits 0 on SIGTERM or SIGUSR1 and "
                              "when `time.wall_budget` is used up. On `parsph restart` only "
-                             "the keys of `[output]`, `[checkpoint]`, `time.t_end`, "
-                             "`time.max_steps`, `time.wall_budget` and "
+                             "the keys of `[output]`, `[checkpoint]`, `[parallel]`, "
+                             "`time.t_end`, `time.max_steps`, `time.wall_budget` and "
                              "`case.description` may change.",
                "physics": "Liquid properties, gravity, EOS.",
                "particles": "Resolution.", "scheme": "The numerical scheme (δR-SPH).",
@@ -838,6 +852,8 @@ def case_reference_markdown() -> str:
                "motion.sway": "Harmonic horizontal displacement (amplitude in m).",
                "motion.heave": "Harmonic vertical displacement (amplitude in m).",
                "limits": "Particle removal and the lost-particle stop.",
+               "parallel": "How the particles are shared between MPI ranks (no effect on "
+                           "the results).",
                "probes": "Array of tables `[[probes]]`: pressure probes fixed to the tank.",
                "gauges": "Array of tables `[[gauges]]`: free-surface gauges fixed to the tank.",
                "obstacles": "Array of tables `[[obstacles]]` (3-D): rectangular obstacles "

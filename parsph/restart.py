@@ -15,8 +15,9 @@ from .io.state import StateFileError
 from .stopsignals import (STOP_NAMES, STOP_NONE, STOP_SIGTERM, STOP_SIGUSR1,  # noqa: F401
                           STOP_WALL_BUDGET, StopSignals)
 
-#: Case keys a restart may change: what and when to write, and when to stop.
-RESTARTABLE_SECTIONS = ("output", "checkpoint")
+#: Case keys a restart may change: what and when to write, when to stop, and how the
+#: ranks share the work.
+RESTARTABLE_SECTIONS = ("output", "checkpoint", "parallel")
 RESTARTABLE_KEYS = ("time.t_end", "time.max_steps", "time.wall_budget", "case.description")
 
 

@@ -138,7 +138,7 @@ def build_solver(case: Case, domain=None, checkpoint=None):
     particles = build_particles(case, d)
     motion = build_motion(case)
     grid = build_grid(case, d, particles.pos_ref, motion)   # from the initial layout only
-    domain.set_grid(grid)
+    domain.set_grid(grid, case.parallel.decomposition, case.parallel.rebalance_threshold)
     if checkpoint is None:
         return Solver(case, d, particles, motion, domain)
     rows, a = checkpoint
@@ -211,6 +211,7 @@ class Run:
         if s.domain.size > 1:
             self.log(f"fluid particles per rank at t = {s.time:g} s: "
                      + " ".join(map(str, per_rank)))
+            self.log(s.domain.describe(s.p))
         self.diag = Diagnostics(s)
         out, ck = case.output, case.checkpoint
         self.ts_schedule = Schedule(out.timeseries_every)

@@ -5,7 +5,8 @@
 # ======================= what you edit ==========================================
 # Slurm resources. Options on the sbatch command line override these lines.
 #SBATCH --job-name=parsph
-#SBATCH --ntasks=2
+#SBATCH --nodes=1
+#SBATCH --ntasks-per-node=2
 #SBATCH --time=01:00:00
 #SBATCH --output=slurm-%x-%j.out
 # SIGUSR1 to the run (the srun tasks) this many seconds before the time limit: it ends its
@@ -25,6 +26,10 @@ OVERWRITE=${OVERWRITE:-0}             # 1 = ACTION=run replaces a run that OUT h
 ENV_SCRIPT=${ENV_SCRIPT:-scripts/env.sh}   # sourced first (venv, MPI settings); on a cluster
                                       # put your `module load ...` there or in your own file
 SRUN_ARGS=${SRUN_ARGS:-}              # extra srun options, e.g. '--mpi=pmix'
+# The run's layout: nodes and MPI ranks per node (default: the whole allocation). Ask for
+# the allocation to match: NODES=16 TASKS_PER_NODE=64 sbatch --nodes=16 --ntasks-per-node=64
+NODES=${NODES:-${SLURM_JOB_NUM_NODES:-1}}
+TASKS_PER_NODE=${TASKS_PER_NODE:-${SLURM_NTASKS_PER_NODE:-}}
 # ================================================================================
 set -uo pipefail
 cd "${SLURM_SUBMIT_DIR:-.}"
@@ -44,10 +49,21 @@ case "$ACTION" in
   *) echo "run.sbatch: ACTION must be run or restart, not '$ACTION'" >&2; exit 1 ;;
 esac
 
-echo "run.sbatch: job ${SLURM_JOB_ID:-?} on ${SLURM_NTASKS:-?} task(s): parsph ${cmd[*]}"
+layout=(--nodes="$NODES")
+if [ -n "$TASKS_PER_NODE" ]; then
+  if [ -n "${SLURM_NTASKS:-}" ] && [ $((NODES * TASKS_PER_NODE)) -gt "$SLURM_NTASKS" ]; then
+    echo "run.sbatch: NODES x TASKS_PER_NODE = $((NODES * TASKS_PER_NODE)) ranks, but the" \
+         "allocation has $SLURM_NTASKS tasks: submit with --nodes=$NODES" \
+         "--ntasks-per-node=$TASKS_PER_NODE" >&2
+    exit 1
+  fi
+  layout+=(--ntasks-per-node="$TASKS_PER_NODE" --ntasks=$((NODES * TASKS_PER_NODE)))
+fi
+echo "run.sbatch: job ${SLURM_JOB_ID:-?}, ${NODES} node(s) x ${TASKS_PER_NODE:-all} task(s)" \
+     "per node: parsph ${cmd[*]}"
 # -m mpi4py: an exception on one rank aborts every rank instead of hanging them
 # shellcheck disable=SC2086
-srun $SRUN_ARGS python -m mpi4py -m parsph.cli "${cmd[@]}"
+srun "${layout[@]}" $SRUN_ARGS python -m mpi4py -m parsph.cli "${cmd[@]}"
 rc=$?
 status=$(python -m parsph.cli status "$OUT" 2>&1)
 echo "run.sbatch: srun exit $rc; $status"

@@ -1,6 +1,7 @@
 """The solver in 3-D (issue 14): the kernel and its identities, the still box (pressure,
 rest, mass, the load on the tank, the free-surface categories), sloshing modes of a box,
-and rank-count invariance and exact restart of a moving 3-D tank with every scheme on.
+rank-count invariance and exact restart of a moving 3-D tank with every scheme on, and
+rank-count invariance of a 3-D dam break on up to 8 ranks (recursive bisection).
 
 The small cases use h = 1.5 dp and 3 wall layers (about 110 neighbours per particle
 instead of 270 at h = 2 dp), which keeps the 3-D tests within minutes.
@@ -9,13 +10,15 @@ import math
 
 import numpy as np
 import pytest
-from mpitools import (ALL_ON, RUNS, assert_identical, assert_timeseries_match, run_parsph)
+from mpitools import (ALL_ON, ROOT, RUNS, assert_identical, assert_timeseries_match,
+                      run_parsph)
 
 from parsph.analysis import open_run
 from parsph.config import derive, load_case
 from parsph.kernels import (FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL,
                             WALL_VICINITY)
 from parsph.kernels.wendland import kernel_constants, wendland_f, wendland_w
+from parsph.io.state import read_state
 from parsph.simulation import Run, build_solver
 
 HYDRO3D = RUNS / "hydrostatic3d.toml"
@@ -533,10 +536,10 @@ STEPS = 40
 def moving_box_runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("moving3d")
     ov = MOVING_3D + [f"time.max_steps={STEPS}"]
-    return {n: run_parsph(n, WAVE3D, base / f"n{n}", ov) for n in (1, 2, 3, 4)}
+    return {n: run_parsph(n, WAVE3D, base / f"n{n}", ov) for n in (1, 3)}
 
 
-@pytest.mark.parametrize("n", [2, 3, 4])
+@pytest.mark.parametrize("n", [3])      # (1-8 ranks: the 3-D dam break below)
 def test_moving_box_all_schemes_bit_identical(moving_box_runs, n):
     assert_identical(moving_box_runs[1], moving_box_runs[n])
     assert_timeseries_match(moving_box_runs[1], moving_box_runs[n])
@@ -548,3 +551,38 @@ def test_moving_box_restart_two_to_three_ranks(moving_box_runs, tmp_path):
     run_parsph(3, WAVE3D, out, [f"time.max_steps={STEPS}"], command="restart")
     assert_identical(moving_box_runs[1], out)
     assert_timeseries_match(moving_box_runs[1], out)
+
+
+# ------------------------------------------------------------------------------------
+# Rank-count invariance of a 3-D dam break: the fluid crosses the boxes of the recursive
+# bisection, particles migrate and the cuts move, every scheme on
+# ------------------------------------------------------------------------------------
+
+DAMBREAK3D = ROOT / "tests" / "cases" / "dambreak3d_small.toml"
+DAMBREAK3D_RANKS = (1, 2, 3, 4, 5, 8)
+
+
+@pytest.fixture(scope="module")
+def dambreak3d_runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("dambreak3d")
+    ov = ALL_ON + ["time.t_end=0.15"]
+    return {n: run_parsph(n, DAMBREAK3D, base / f"n{n}", ov) for n in DAMBREAK3D_RANKS}
+
+
+@pytest.mark.parametrize("n", DAMBREAK3D_RANKS[1:])
+def test_dambreak3d_all_schemes_bit_identical(dambreak3d_runs, n):
+    assert_identical(dambreak3d_runs[1], dambreak3d_runs[n])
+    assert_timeseries_match(dambreak3d_runs[1], dambreak3d_runs[n])
+    _, attrs = read_state(dambreak3d_runs[n] / "final.h5", fields=["gid"])
+    assert attrs["n_migrated"] > 0
+    if n >= 4:
+        assert attrs["n_rebalances"] > 0
+
+
+def test_a_rank_may_own_only_walls(dambreak3d_runs):
+    """On 8 ranks the bisection gives some boxes of the tank's empty half no fluid at
+    t = 0 (walls only); the run still matches the one on one rank (test above)."""
+    log = (dambreak3d_runs[8] / "log.txt").read_text()
+    line = next(x for x in log.splitlines() if x.startswith("fluid particles per rank"))
+    counts = [int(c) for c in line.split(":")[-1].split()]
+    assert len(counts) == 8 and min(counts) == 0 and sum(counts) == 900

@@ -430,9 +430,11 @@ def test_more_ranks_than_slabs_is_refused_before_any_file(tmp_path):
     out = tmp_path / "out"
     # dp = 0.2 m: the hydrostatic tank's grid has 5 cell columns, one slab each at least
     code, job = run_to_end(6, tmp_path, out, "run", RUNS / "hydrostatic.toml", "-o", out,
-                           "--set", "particles.dp=0.2")
+                           "--set", "particles.dp=0.2",
+                           "--set", 'parallel.decomposition="slabs"')
     assert code == 2, job.stderr()
-    one_error_line(job, "6 MPI ranks but the case has only 5 cell columns")
+    one_error_line(job, "parallel.decomposition = 'slabs': 6 ranks but the grid has only 5 "
+                        "cell columns along x")
     assert not out.exists()
 
 

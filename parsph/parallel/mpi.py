@@ -1,15 +1,19 @@
-"""The Domain interface on several MPI ranks: slabs of cell columns along x, halos of one
-cell column on each side, migration, load balance and reductions.
+"""The Domain interface on several MPI ranks: one box of whole cells per rank (recursive
+coordinate bisection or slabs, parallel.decomposition), halos of the cells adjacent to the
+box, migration, load balance and reductions.
 
 Bit-identical results on any rank count follow from (docs/design.md property 2):
-  * the cell grid is global and a rank's slab is a range of whole cell columns;
-  * a rank holds its owned particles and every particle of the two adjacent columns (the
-    halo), so the neighbour list of an owned particle, built from the 3x3 cells around it
-    in (cell, gid) order, is the same list, in the same order, as on one rank;
+  * the cell grid is global and a rank's box is a set of whole cells;
+  * a rank holds its owned particles and every particle of the cells adjacent to its box
+    (the halo: faces, edges and corners, from whichever ranks own them), so the neighbour
+    list of an owned particle, built from the 3^D cells around it in (cell, gid) order, is
+    the same list, in the same order, as on one rank;
   * kernels are gathers; a halo copy is overwritten by its owner's value (`refresh`)
     before any pass reads it;
   * reductions that feed the dynamics are max/min or integer sums.
-This module is the only one that imports mpi4py.
+Every per-particle message is point to point, numpy rows packed into one byte buffer per
+peer (no pickling); a refresh reuses its buffers. This module is the only one that imports
+mpi4py.
 """
 from __future__ import annotations
 
@@ -18,69 +22,53 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import exactsum
-from ..kernels import FLUID, LOST
+from ..kernels import LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
+from .decomposition import (DecompositionError, bisect, in_box, local_layer_work,
+                            particle_work)
+from .packing import RowPacker
 
-
-# Work per particle for load balancing, in integer units (so that every rank computes the
-# same cuts): a fluid particle runs every pass of the step, a wall particle essentially
-# only the dummy-wall pressure and the neighbour search. (Measured on a developed dam
-# break, 2 ranks: balancing particle counts instead left the halo refresh waiting
-# 3.9 ms per step for the rank with more fluid; with these weights 1.1 ms.)
-FLUID_WORK, WALL_WORK = 4, 1
-
-
-def particle_work(kind):
-    return np.where(kind == FLUID, FLUID_WORK, WALL_WORK).astype(np.int64)
-
-
-def column_work(cx, work, ncx):
-    """Work per cell column of the particles with columns `cx` and work `work` (int64)."""
-    return np.bincount(cx, weights=work, minlength=ncx).astype(np.int64)
-
-
-def balanced_cuts(column_counts, size):
-    """Column cuts c_0 = 0 < c_1 < ... < c_size = ncx so that every rank owns at least
-    one column and about the same number of particles."""
-    ncx = len(column_counts)
-    cum = np.cumsum(column_counts)
-    total = cum[-1] if ncx else 0
-    cuts = [0]
-    for k in range(1, size):
-        target = total * k / size
-        c = int(np.searchsorted(cum, target, side="left")) + 1
-        c = max(c, cuts[-1] + 1)
-        c = min(c, ncx - (size - k))
-        cuts.append(c)
-    cuts.append(ncx)
-    return np.array(cuts, dtype=np.int64)
+TAG_COUNT, TAG_ROWS, TAG_REFRESH = 5, 6, 7
 
 
 class MPIDomain:
-    def __init__(self, grid: CellGrid, comm=None, rebalance_threshold=1.05):
+    def __init__(self, grid: CellGrid, comm=None, rebalance_threshold=1.05,
+                 decomposition="rcb"):
         self.comm = comm or MPI.COMM_WORLD
         self.rank = self.comm.rank
         self.size = self.comm.size
+        self.threshold = rebalance_threshold
+        self.method = decomposition
         self.grid = None
         if grid is not None:
             self.set_grid(grid)
-        self.threshold = rebalance_threshold
-        self.cuts = None
+        self.blocks = None
+        self.peers = []
         self.owned_mask = None
         self.neighbours = NeighbourListBuilder()
         self.n_rebalances = 0
         self.n_migrated = 0          # particles that changed rank (global, cumulative)
         self.last_imbalance = 1.0
+        self.messages_sent = 0       # halo-refresh messages and bytes, cumulative
+        self.bytes_sent = 0
         self._send = {}
         self._recv = {}
+        self._buffers = {}
         self._distributed_start = False
 
-    def set_grid(self, grid: CellGrid):
+    def set_grid(self, grid: CellGrid, decomposition=None, rebalance_threshold=None):
         """The global cell grid (a domain made without one can only do reductions and
-        collective I/O, e.g. to read a checkpoint before the case is known)."""
-        if grid.ncx < self.size:
-            raise ValueError(f"{self.size} ranks but only {grid.ncx} cell columns: use at "
-                             f"most {grid.ncx} ranks")
+        collective I/O, e.g. to read a checkpoint before the case is known), and the case's
+        [parallel] choices."""
+        if decomposition is not None:
+            self.method = decomposition
+        if rebalance_threshold is not None:
+            self.threshold = rebalance_threshold
+        capacity = grid.ncx if self.method == "slabs" else grid.n_cells
+        if capacity < self.size:
+            raise DecompositionError(f"{self.size} ranks but only {capacity} "
+                                     f"{'cell columns' if self.method == 'slabs' else 'cells'}"
+                                     f": use at most {capacity} ranks")
         self.grid = grid
 
     # ---- reductions ------------------------------------------------------------------
@@ -116,11 +104,11 @@ class MPIDomain:
 
     def points_owned(self, points):
         """Mask of the points (world frame) whose kernel sums this rank computes: those in
-        its own cell columns. Its halo holds every particle of the adjacent columns, so a
-        sum over the 3x3 cells around a point meets the same particles in the same (cell,
-        gid) order as on one rank."""
-        cx = self.grid.cell_coords(np.asarray(points).reshape(-1, self.grid.dim))[0]
-        return self._rank_of_columns(cx) == self.rank
+        its own cells. Its halo holds every particle of the adjacent cells, so a sum over
+        the 3^D cells around a point meets the same particles in the same (cell, gid)
+        order as on one rank."""
+        coords = self.grid.cell_coords(np.asarray(points).reshape(-1, self.grid.dim))
+        return self.blocks.owner(coords) == self.rank
 
     def from_owners(self, values, mine):
         """Every rank gets the values that the owner of each entry computed (`mine`
@@ -154,8 +142,8 @@ class MPIDomain:
 
     def start_distributed(self):
         """The particles of the first sort are spread over the ranks in any way (a
-        restart reads its share of a checkpoint's rows): cut the slabs from the global
-        column counts and migrate, instead of cutting identical copies."""
+        restart reads its share of a checkpoint's rows): cut the boxes from the global
+        work and migrate, instead of cutting identical copies."""
         self._distributed_start = True
 
     def owned(self, particles):
@@ -164,91 +152,158 @@ class MPIDomain:
     def imbalance(self, particles):
         return self.last_imbalance
 
+    def describe(self, particles):
+        """One line on how the ranks share the particles (the same text on every rank)."""
+        n_owned = int(self.owned_mask.sum())
+        rows = self.comm.allgather((n_owned, particles.n - n_owned, len(self.peers)))
+        owned, halo, peers = (np.array(c) for c in zip(*rows))
+        return (f"decomposition {self.method}: owned particles per rank "
+                f"{' '.join(map(str, owned))}; halo/owned {halo.sum() / max(owned.sum(), 1):.3f}"
+                f"; neighbour ranks per rank {' '.join(map(str, peers))}")
+
     # ---- decomposition ---------------------------------------------------------------
 
-    def _columns(self, particles, from_sorted_positions=False):
+    def _cells(self, particles, from_sorted_positions=False):
         key = particles.pos_sorted if from_sorted_positions else particles.pos
-        return self.grid.cell_coords(key)[0]
+        return self.grid.cell_coords(key)
 
-    def _rank_of_columns(self, cx):
-        return np.searchsorted(self.cuts, cx, side="right") - 1
+    def _global_layer_work(self, coords, work):
+        """layer_work (parallel.decomposition) summed over the ranks: one reduction of the
+        concatenated histograms per level of the bisection."""
+        local = local_layer_work(coords, work)
+
+        def layer_work(requests):
+            parts = local(requests)
+            total = np.empty(sum(len(h) for h in parts), np.int64)
+            self.comm.Allreduce(np.concatenate(parts).astype(np.int64), total, op=MPI.SUM)
+            return np.split(total, np.cumsum([len(h) for h in parts])[:-1])
+        return layer_work
+
+    def _cut(self, coords, work, collective=True):
+        layer_work = (self._global_layer_work(coords, work) if collective
+                      else local_layer_work(coords, work))
+        return bisect(self.grid.counts, self.size, layer_work, self.method)
+
+    def _adopt(self, blocks):
+        self.blocks = blocks
+        self.peers = blocks.neighbours(self.rank, self.grid.counts)
 
     def scatter_initial(self, particles):
-        """Every rank built the same initial particles: keep this rank's slab."""
-        cx = self._columns(particles)
-        self.cuts = balanced_cuts(column_work(cx, particle_work(particles.kind),
-                                              self.grid.ncx), self.size)
-        mine = np.flatnonzero(self._rank_of_columns(cx) == self.rank)
+        """Every rank built the same initial particles: cut them (no reduction: each rank
+        holds them all) and keep this rank's box."""
+        coords = self._cells(particles)
+        self._adopt(self._cut(coords, particle_work(particles.kind, self.grid.dim), collective=False))
+        mine = np.flatnonzero(self.blocks.owner(coords) == self.rank)
         particles.take(mine)
         self.owned_mask = np.ones(particles.n, dtype=bool)
 
-    def _exchange(self, particles, dest_lists, carry):
-        """Send the particles dest_lists[r] (local indices) to rank r; return the received
-        (source rank, field dictionary) pairs, in rank order."""
+    def _work_per_rank(self, owner, work):
+        local = np.bincount(owner, weights=work, minlength=self.size).astype(np.int64)
+        total = np.empty_like(local)
+        self.comm.Allreduce(local, total, op=MPI.SUM)
+        return total
+
+    def _post_rows(self, particles, names, rows_to, sources, reqs, keep):
+        """Isend the packed rows rows_to[r] of `names` to each rank r and Irecv from each
+        rank of `sources` (rank -> row count); returns {rank: receive buffer}."""
+        packer = RowPacker([particles.arrays[n] for n in names])
+        arrays = [particles.arrays[n] for n in names]
+        incoming = {}
+        for r, k in sources.items():
+            incoming[r] = np.empty(packer.nbytes(k), np.uint8)
+            reqs.append(self.comm.Irecv(incoming[r], source=r, tag=TAG_ROWS))
+        for r, rows in rows_to.items():
+            buf = packer.pack(arrays, rows)
+            keep.append(buf)
+            reqs.append(self.comm.Isend(buf, dest=r, tag=TAG_ROWS))
+        return packer, incoming
+
+    def _send_rows(self, particles, rows_to, sources, carry):
+        """Point-to-point transfer of particle rows: rows_to[r] (local indices) go to rank r,
+        sources[r] rows come from rank r; returns the received field dictionaries, in rank
+        order. Fields outside `carry` are not sent (their values are not needed)."""
         names = [n for n in particles.arrays if carry is None or n in carry]
-        outgoing = [None if r == self.rank or len(dest_lists[r]) == 0 else
-                    {n: particles.arrays[n][dest_lists[r]] for n in names}
-                    for r in range(self.size)]
-        incoming = self.comm.alltoall(outgoing)
-        return [(r, d) for r, d in enumerate(incoming) if d is not None]
+        reqs, keep = [], []
+        packer, incoming = self._post_rows(particles, names, rows_to, sources, reqs, keep)
+        MPI.Request.Waitall(reqs)
+        received = []
+        for r in sorted(incoming):
+            fields = packer.unpack(incoming[r], sources[r])
+            received.append(dict(zip(names, fields)))
+        return received
+
+    def _counts_from_peers(self, counts_to, peers):
+        """Row counts point to point among `peers` (both directions): {peer: count it
+        sends here}."""
+        reqs, got = [], {}
+        for q in peers:
+            got[q] = np.empty(1, np.int64)
+            reqs.append(self.comm.Irecv(got[q], source=q, tag=TAG_COUNT))
+        out = {q: np.array([counts_to.get(q, 0)], np.int64) for q in peers}
+        for q in peers:
+            reqs.append(self.comm.Isend(out[q], dest=q, tag=TAG_COUNT))
+        MPI.Request.Waitall(reqs)
+        return {q: int(got[q][0]) for q in peers if got[q][0] > 0}
+
+    def _migrate(self, particles, owner, carry):
+        """Send every owned particle to the rank of its cell: counts by one Alltoall of
+        integers, rows point to point (after a re-cut or a restart they may go to any rank)."""
+        counts = np.bincount(owner, minlength=self.size).astype(np.int64)
+        counts[self.rank] = 0
+        incoming = np.empty_like(counts)
+        self.comm.Alltoall(counts, incoming)
+        rows_to = {int(r): np.flatnonzero(owner == r) for r in np.flatnonzero(counts)}
+        sources = {int(r): int(incoming[r]) for r in np.flatnonzero(incoming)}
+        received = self._send_rows(particles, rows_to, sources, carry)
+        particles.take(np.flatnonzero(owner == self.rank), carry)
+        self._append(particles, received, carry)
 
     def sort(self, particles, carry=None, from_sorted_positions=False):
-        """Migrate owned particles to the rank of their column (re-cutting the slabs when
-        the imbalance passes the threshold), rebuild the halos, order owned + halo by
+        """Migrate owned particles to the rank of their cell (re-cutting the boxes when the
+        imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list."""
-        if self.cuts is None and self._distributed_start:
+        if self.blocks is None and self._distributed_start:
             self.owned_mask = np.ones(particles.n, dtype=bool)   # cut below, then migrate
-        elif self.cuts is None:
+        elif self.blocks is None:
             self.scatter_initial(particles)
         keep = self.owned_mask & (particles.kind != LOST)
         if not keep.all():
             particles.take(np.flatnonzero(keep), carry)
-        cx = self._columns(particles, from_sorted_positions)
-        counts = column_work(cx, particle_work(particles.kind), self.grid.ncx)
-        global_counts = np.empty_like(counts)
-        self.comm.Allreduce(counts, global_counts, op=MPI.SUM)
-        if self.cuts is None:
-            self.cuts = balanced_cuts(global_counts, self.size)
-        per_rank = np.add.reduceat(global_counts, self.cuts[:-1])
-        mean = global_counts.sum() / self.size
+        coords = self._cells(particles, from_sorted_positions)
+        work = particle_work(particles.kind, self.grid.dim)
+        if self.blocks is None:
+            self._adopt(self._cut(coords, work))
+        owner = self.blocks.owner(coords)
+        per_rank = self._work_per_rank(owner, work)
+        mean = per_rank.sum() / self.size
         self.last_imbalance = float(per_rank.max() / mean) if mean > 0 else 1.0
         if self.last_imbalance > self.threshold:
-            new_cuts = balanced_cuts(global_counts, self.size)
-            if not np.array_equal(new_cuts, self.cuts):
-                self.cuts = new_cuts
+            blocks = self._cut(coords, work)
+            if not blocks.same_cuts(self.blocks):
+                self._adopt(blocks)
                 self.n_rebalances += 1
-                per_rank = np.add.reduceat(global_counts, self.cuts[:-1])
+                owner = self.blocks.owner(coords)
+                per_rank = self._work_per_rank(owner, work)
                 self.last_imbalance = float(per_rank.max() / mean)
-        dest = self._rank_of_columns(cx)
-        leaving = dest != self.rank
-        n_leaving = int(leaving.sum())
-        if self.comm.allreduce(n_leaving, op=MPI.SUM):
-            lists = [np.flatnonzero(dest == r) for r in range(self.size)]
-            received = self._exchange(particles, lists, carry)
-            particles.take(np.flatnonzero(~leaving), carry)
-            self._append(particles, [d for _, d in received], carry)
-            self.n_migrated += self.comm.allreduce(n_leaving, op=MPI.SUM)
-            cx = self._columns(particles, from_sorted_positions)
+        n_leaving = int((owner != self.rank).sum())
+        total_leaving = self.comm.allreduce(n_leaving, op=MPI.SUM)
+        if total_leaving:
+            self._migrate(particles, owner, carry)
+            self.n_migrated += total_leaving
+            coords = self._cells(particles, from_sorted_positions)
         n_owned = particles.n
-        # halo: my first column goes to the left neighbour, my last to the right one
-        lo, hi = self.cuts[self.rank], self.cuts[self.rank + 1]
-        to_left = np.flatnonzero(cx == lo) if self.rank > 0 else np.empty(0, np.int64)
-        to_right = (np.flatnonzero(cx == hi - 1) if self.rank < self.size - 1
-                    else np.empty(0, np.int64))
-        lists = [np.empty(0, np.int64)] * self.size
-        if self.rank > 0:
-            lists[self.rank - 1] = to_left
-        if self.rank < self.size - 1:
-            lists[self.rank + 1] = to_right
-        received = self._exchange(particles, lists, carry)
-        self._append(particles, [d for _, d in received], carry)
+        send_local = self._halo_rows(coords)
+        sources = self._counts_from_peers({q: len(r) for q, r in send_local.items()},
+                                          self.peers)
+        received = self._send_rows(particles, {q: r for q, r in send_local.items() if len(r)},
+                                   sources, carry)
+        self._append(particles, received, carry)
         origin = np.full(particles.n, -1, dtype=np.int64)   # -1 owned, else source rank
         offset = n_owned
-        for r, d in received:
+        for r, d in zip(sorted(sources), received):
             k = len(d["gid"])
             origin[offset:offset + k] = r
             offset += k
-        send_local = {self.rank - 1: to_left, self.rank + 1: to_right}
         # order owned + halo by (cell, gid)
         key = particles.pos_sorted if from_sorted_positions else particles.pos
         order, sorted_cell = self.grid.sort_order(key, particles.gid)
@@ -257,19 +312,31 @@ class MPIDomain:
         inverse = np.empty_like(order)
         inverse[order] = np.arange(len(order))
         self.owned_mask = origin < 0
-        self._send = {r: inverse[idx] for r, idx in send_local.items()
-                      if 0 <= r < self.size}
-        self._recv = {r: np.flatnonzero(origin == r) for r in (self.rank - 1, self.rank + 1)
-                      if 0 <= r < self.size}
         # halo copies must arrive in the owner's send order: sort both sides by gid
-        for r in list(self._send):
-            idx = self._send[r]
-            self._send[r] = idx[np.argsort(particles.gid[idx], kind="stable")]
-        for r in list(self._recv):
-            idx = self._recv[r]
-            self._recv[r] = idx[np.argsort(particles.gid[idx], kind="stable")]
+        gid = particles.gid
+        self._send = {}
+        for q, idx in send_local.items():
+            if len(idx):
+                idx = inverse[idx]
+                self._send[q] = idx[np.argsort(gid[idx], kind="stable")]
+        self._recv = {}
+        for q in sources:
+            idx = np.flatnonzero(origin == q)
+            self._recv[q] = idx[np.argsort(gid[idx], kind="stable")]
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
             self.grid, self.neighbours, particles, sorted_cell, from_sorted_positions)
+
+    def _halo_rows(self, coords):
+        """{peer: the owned particles (local rows) in the cells adjacent to its box}; only
+        particles in the outer layer of this rank's box can be."""
+        lo, hi = self.blocks.lo[self.rank], self.blocks.hi[self.rank]
+        rim = np.flatnonzero(~in_box(coords, lo + 1, hi - 1))
+        rim_coords = [c[rim] for c in coords]
+        out = {}
+        for q in self.peers:
+            glo, ghi = self.blocks.halo_box(q, self.grid.counts)
+            out[q] = rim[in_box(rim_coords, glo, ghi)]
+        return out
 
     @staticmethod
     def _append(particles, received, carry):
@@ -288,23 +355,32 @@ class MPIDomain:
         """Overwrite the halo copies of `names` with their owners' current values."""
         self.refresh_arrays(*(particles.arrays[name] for name in names))
 
+    def _buffer(self, key, nbytes):
+        """A reusable byte buffer of at least nbytes (grown, never shrunk)."""
+        buf = self._buffers.get(key)
+        if buf is None or len(buf) < nbytes:
+            buf = np.empty(max(nbytes, 64), np.uint8)
+            self._buffers[key] = buf
+        return buf[:nbytes]
+
     def refresh_arrays(self, *arrays):
         """Overwrite the halo rows of arrays laid out like the particles (owned + halo)
-        with their owners' values."""
-        for a in arrays:
-            reqs = []
-            bufs = {}
-            for r, idx in self._recv.items():
-                bufs[r] = np.empty((len(idx),) + a.shape[1:], a.dtype)
-                reqs.append(self.comm.Irecv(bufs[r], source=r, tag=7))
-            sends = []
-            for r, idx in self._send.items():
-                buf = np.ascontiguousarray(a[idx])
-                sends.append(buf)
-                reqs.append(self.comm.Isend(buf, dest=r, tag=7))
-            MPI.Request.Waitall(reqs)
-            for r, idx in self._recv.items():
-                a[idx] = bufs[r]
+        with their owners' values: all the arrays in one message per peer."""
+        if not arrays:
+            return
+        packer = RowPacker(arrays)
+        reqs, incoming = [], {}
+        for r, idx in self._recv.items():
+            incoming[r] = self._buffer(("recv", r), packer.nbytes(len(idx)))
+            reqs.append(self.comm.Irecv(incoming[r], source=r, tag=TAG_REFRESH))
+        for r, idx in self._send.items():
+            buf = packer.pack(arrays, idx, self._buffer(("send", r), packer.nbytes(len(idx))))
+            reqs.append(self.comm.Isend(buf, dest=r, tag=TAG_REFRESH))
+            self.messages_sent += 1
+            self.bytes_sent += len(buf)
+        MPI.Request.Waitall(reqs)
+        for r, idx in self._recv.items():
+            packer.unpack_into(incoming[r], arrays, idx)
 
     def gather(self, fields):
         """Owned rows of `fields` from every rank, concatenated on rank 0 (None elsewhere)."""

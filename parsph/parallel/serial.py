@@ -20,7 +20,8 @@ class SerialDomain:
         self.cell_start = None
         self.neighbours = NeighbourListBuilder()
 
-    def set_grid(self, grid: CellGrid):
+    def set_grid(self, grid: CellGrid, decomposition=None, rebalance_threshold=None):
+        """The global cell grid ([parallel] choices mean nothing on one rank)."""
         self.grid = grid
 
     def sort(self, particles, carry=None, from_sorted_positions=False):
