@@ -578,11 +578,3 @@ def test_dambreak3d_all_schemes_bit_identical(dambreak3d_runs, n):
     if n >= 4:
         assert attrs["n_rebalances"] > 0
 
-
-def test_a_rank_may_own_only_walls(dambreak3d_runs):
-    """On 8 ranks the bisection gives some boxes of the tank's empty half no fluid at
-    t = 0 (walls only); the run still matches the one on one rank (test above)."""
-    log = (dambreak3d_runs[8] / "log.txt").read_text()
-    line = next(x for x in log.splitlines() if x.startswith("fluid particles per rank"))
-    counts = [int(c) for c in line.split(":")[-1].split()]
-    assert len(counts) == 8 and min(counts) == 0 and sum(counts) == 900

@@ -94,9 +94,9 @@ def test_restart_from_three_ranks_on_more(dambreak_runs, tmp_path, n):
 
 @pytest.fixture(scope="module")
 def slab_run(tmp_path_factory):
-    """The same dam break on 4 slabs (parallel.decomposition = "slabs")."""
-    out = tmp_path_factory.mktemp("slabs") / "n4"
-    return run_parsph(4, RUNS / "dambreak.toml", out,
+    """The same dam break on 8 slabs (parallel.decomposition = "slabs")."""
+    out = tmp_path_factory.mktemp("slabs") / "n8"
+    return run_parsph(8, RUNS / "dambreak.toml", out,
                       DAMBREAK + ['parallel.decomposition="slabs"'])
 
 
@@ -106,7 +106,16 @@ def test_slabs_match_one_rank(dambreak_runs, slab_run):
     log = (slab_run / "log.txt").read_text()
     line = next(x for x in log.splitlines() if x.startswith("decomposition slabs"))
     peers = [int(c) for c in line.split("neighbour ranks per rank")[-1].split()]
-    assert peers == [1, 2, 2, 1]      # a slab touches only the slabs beside it
+    assert peers == [1, 2, 2, 2, 2, 2, 2, 1]    # a slab touches only the slabs beside it
+
+
+def test_a_rank_may_own_only_walls(slab_run):
+    """At t = 0 the water column fills x < 1 m of the 4 m tank: of 8 slabs balanced by
+    work the right-most holds walls only; the run still matches the serial one (above)."""
+    log = (slab_run / "log.txt").read_text()
+    line = next(x for x in log.splitlines() if x.startswith("fluid particles per rank"))
+    counts = [int(c) for c in line.split(":")[-1].split()]
+    assert len(counts) == 8 and counts[-1] == 0 and sum(counts) == 25 * 50
 
 
 @pytest.mark.parametrize("mode, code", [("nan", 3), ("raise", None)])
