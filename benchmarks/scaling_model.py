@@ -13,6 +13,8 @@ parsph.parallel.decomposition makes, the code the MPI domain runs):
 
 t_particle is the one-rank step time per particle of the case, measured here (it is
 particles x neighbours / the pair rate of every pass, the fluid interaction's included);
+for the liquid cube, the time per fluid particle by the balancing's work units (3-D: a
+fluid particle 23 units, a wall 1);
 the refreshes, bytes per halo particle, reductions and sorts per step are counted on one
 rank (benchmarks/traffic.py). The kernels compute on halo copies as on owned particles
 (their results are overwritten by the owners' at the next refresh), so f_halo = 1 as the
@@ -84,11 +86,20 @@ class Calibration:
     row_bytes: int          # bytes per particle in a halo rebuild
 
 
-def calibrate(case):
-    from traffic import step_traffic
+def calibrate(case, per="particle"):
+    """Calibration from one-rank steps of `case`: t_particle the step time per particle
+    (per="particle"), or per fluid particle by the work units the balancing uses
+    (per="fluid": the step time over the case's work units, times a fluid particle's)."""
+    from traffic import initial_cells, step_traffic
+
+    from parsph.parallel.decomposition import PARTICLE_WORK
     tr = step_traffic(case, steps=20)
-    return Calibration(tr.step_s / tr.particles, tr.refreshes, tr.halo_bytes, tr.reductions,
-                       tr.sorts, tr.row_bytes), tr
+    t = tr.step_s / tr.particles
+    if per == "fluid":
+        grid, _, work = initial_cells(case)
+        t = tr.step_s / int(work.sum()) * PARTICLE_WORK[grid.dim][0]
+    return Calibration(t, tr.refreshes, tr.halo_bytes, tr.reductions, tr.sorts,
+                       tr.row_bytes), tr
 
 
 def step_time(cal, owned, halo, peers, ranks, net, f_halo=1.0):
@@ -251,6 +262,7 @@ def main():
     case2 = (ROOT / "runs" / "spheric10.toml", ["particles.dp=0.002"])
     c3 = load_case(*case3)
     cal3, tr3 = calibrate(c3)
+    cube, _ = calibrate(c3, per="fluid")     # the liquid cube: every particle fluid
     cal2, tr2 = calibrate(load_case(*case2))
     d3 = derive(c3)
     cell_over_dp = d3.cell_size / c3.particles.dp
@@ -259,7 +271,8 @@ def main():
           f"t_particle = {cal3.t_particle * 1e6:.3f} us ({1 / cal3.t_particle:.3g} "
           f"particle-steps/s); per step {cal3.refreshes:g} refreshes, {cal3.halo_bytes:g} "
           f"bytes per halo particle, {cal3.reductions:g} reductions, {cal3.sorts:.3f} sorts; "
-          f"cell = {cell_over_dp:.3f} dp")
+          f"cell = {cell_over_dp:.3f} dp; per fluid particle (work units) "
+          f"{cube.t_particle * 1e6:.3f} us, used for the liquid cube")
     print(f"calibration (2-D SPHERIC Test 10, {tr2.particles} particles): t_particle = "
           f"{cal2.t_particle * 1e6:.3f} us")
     print(f"network: {CLUSTER[0]}; {shm[0]}: latency {shm[1] * 1e6:.2f} us, bandwidth "
@@ -269,7 +282,7 @@ def main():
     rows_by_net = {}
     for net in (CLUSTER, shm):
         for f_halo in (1.0, 0.0):
-            rows = predictions(cal3, cell_over_dp, net, f_halo)
+            rows = predictions(cube, cell_over_dp, net, f_halo)
             label = f"{net[0]}, f_halo={f_halo:g}"
             print_predictions(rows, f"3-D liquid cube, {label}")
             if net is CLUSTER:
