@@ -107,13 +107,15 @@ def check_case_inputs(case: Case, ranks: int = 1) -> None:
     points = np.concatenate([fluid, walls])
     grid = build_grid(case, case_derive(case), points, motion)
     if ranks > 1:
-        plan_layout(case, grid, motion.place(points, 0.0)[0], len(fluid), ranks)
+        plan_layout(case, grid, motion.place(points, 0.0)[0], len(fluid), ranks,
+                    with_counts=False)
 
 
-def plan_layout(case: Case, grid: CellGrid, pos: np.ndarray, n_fluid: int, ranks: int):
-    """(blocks, layout counts) of `ranks` ranks sharing the particles at positions `pos`
-    (the first n_fluid of them fluid) by the case's parallel.decomposition: what the MPI
-    domain's first sort will cut. CaseError if the grid cannot be shared that way."""
+def plan_layout(case: Case, grid: CellGrid, pos: np.ndarray, n_fluid: int, ranks: int,
+                with_counts=True):
+    """(blocks, layout counts or None) of `ranks` ranks sharing the particles at positions
+    `pos` (the first n_fluid of them fluid) by the case's parallel.decomposition: what the
+    MPI domain's first sort will cut. CaseError if the grid cannot be shared that way."""
     kind = np.full(len(pos), WALL, dtype=np.int8)
     kind[:n_fluid] = FLUID
     coords = grid.cell_coords(pos)
@@ -124,7 +126,7 @@ def plan_layout(case: Case, grid: CellGrid, pos: np.ndarray, n_fluid: int, ranks
     except DecompositionError as e:
         raise CaseError(f"parallel.decomposition = {method!r}: {e} (particles.dp sets the "
                         f"cell grid)") from None
-    return blocks, layout_counts(blocks, grid.counts, coords, work)
+    return blocks, layout_counts(blocks, grid.counts, coords, work) if with_counts else None
 
 
 def tank_bottom(case: Case) -> float:

@@ -242,21 +242,56 @@ class LayoutCounts:
         return float(self.work.max() / mean) if mean > 0 else 1.0
 
 
+class CellSums:
+    """Sums over boxes of cells of a per-cell quantity, each in 2^D lookups (a summed-area
+    table: S[i, j, k] = the sum over the cells below (i, j, k) on every axis)."""
+
+    def __init__(self, counts, coords, values=None):
+        counts = tuple(int(c) for c in counts)
+        flat = np.ravel_multi_index(tuple(np.asarray(c, np.int64) for c in coords), counts)
+        per_cell = np.bincount(flat, weights=values, minlength=int(np.prod(counts)))
+        table = np.zeros(tuple(c + 1 for c in counts), np.int64)
+        table[tuple(slice(1, None) for _ in counts)] = per_cell.reshape(counts).astype(np.int64)
+        for axis in range(len(counts)):
+            np.cumsum(table, axis=axis, out=table)
+        self.table = table
+
+    def box(self, lo, hi):
+        """Sum over the cells lo <= cell < hi (an empty box: 0)."""
+        if np.any(np.asarray(hi) <= np.asarray(lo)):
+            return 0
+        total = 0
+        dim = len(lo)
+        for corner in range(1 << dim):
+            index, sign = [], 1
+            for a in range(dim):
+                if corner >> a & 1:
+                    index.append(int(lo[a]))
+                    sign = -sign
+                else:
+                    index.append(int(hi[a]))
+            total += sign * int(self.table[tuple(index)])
+        return total
+
+
 def layout_counts(blocks, counts, coords, work):
     """Owned, halo and sent particles per rank of `blocks` for particles in the cells
     `coords` with work `work`: the figures `parsph info --ranks` and
-    benchmarks/scaling.py print, computed on one process."""
+    benchmarks/scaling.py print, computed on one process (per-cell sums: any P)."""
     P = blocks.size
-    owner = blocks.owner(coords)
-    owned = np.bincount(owner, minlength=P)
-    owned_work = np.bincount(owner, weights=work, minlength=P).astype(np.int64)
+    particles = CellSums(counts, coords)
+    units = CellSums(counts, coords, work)
+    owned = np.array([particles.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
+    owned_work = np.array([units.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
     halo = np.zeros(P, np.int64)
     sent = np.zeros(P, np.int64)
     neighbours = []
     for r in range(P):
         glo, ghi = blocks.halo_box(r, counts)
-        near = in_box(coords, glo, ghi) & (owner != r)
-        halo[r] = int(near.sum())
-        sent += np.bincount(owner[near], minlength=P)
-        neighbours.append(blocks.neighbours(r, counts))
+        peers = blocks.neighbours(r, counts)
+        for q in peers:     # what q sends r: q's particles in r's grown box
+            k = particles.box(np.maximum(glo, blocks.lo[q]), np.minimum(ghi, blocks.hi[q]))
+            halo[r] += k
+            sent[q] += k
+        neighbours.append(peers)
     return LayoutCounts(owned, halo, owned_work, neighbours, sent)
