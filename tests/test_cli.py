@@ -49,6 +49,25 @@ def test_info_spheric10():
     assert r.stderr == ""
 
 
+def test_info_ranks_shares_every_particle_once():
+    """`parsph info CASE --ranks 5`: five boxes whose owned particles add up to the case's
+    8,055; the two end boxes of SPHERIC Test 10's shallow layer (cut across x) have one
+    neighbour rank, the inner ones two, and each halo holds the neighbours' particles in the
+    adjacent cell columns (4 particle columns of the 31-row layer and walls: > 0)."""
+    r = parsph("info", RUNS / "spheric10.toml", "--ranks", "5")
+    assert r.returncode == 0, r.stderr
+    rows = [x for x in r.stdout.splitlines() if x.startswith("#   rank ")]
+    assert len(rows) == 5
+    owned = [int(x.split("owned ")[1].split(",")[0]) for x in rows]
+    halo = [int(x.split("halo ")[1].split(",")[0]) for x in rows]
+    peers = [int(x.split(", ")[-1].split()[0]) for x in rows]
+    assert sum(owned) == 8055 and min(halo) > 0
+    assert peers == [1, 2, 2, 2, 1]
+    assert "work imbalance" in r.stdout
+    r = parsph("info", RUNS / "spheric10.toml", "--ranks", "0")
+    _check_one_line_error(r, "--ranks 0")
+
+
 # ------------------------------------------------------------------------------------
 # bad input: exit 2, one line on stderr naming the key, no traceback
 # ------------------------------------------------------------------------------------
