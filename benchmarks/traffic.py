@@ -10,8 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from parsph.config import derive
-from parsph.parallel.decomposition import (bisect, layout_counts, local_layer_work,
-                                           particle_work)
+from parsph.parallel.decomposition import bisect, layout_counts, local_layer_work
 from parsph.simulation import build_solver
 
 REDUCTIONS = ("allmax", "allmax_each", "allmin", "allsum", "exact_sums", "from_owners",
@@ -67,17 +66,11 @@ def step_traffic(case, steps=30, warmup=3):
 
 def initial_cells(case):
     """(grid, cell coordinates, work) of the particles of `case` at t = 0."""
-    from parsph.case_setup import build_grid, build_motion, tank_geometry
-    from parsph.kernels import FLUID, WALL
-    d = derive(case)
-    walls, _, fluid = tank_geometry(case)
-    motion = build_motion(case)
-    points = np.concatenate([fluid, walls])
-    grid = build_grid(case, d, points, motion)
-    kind = np.full(len(points), WALL, np.int8)
-    kind[:len(fluid)] = FLUID
-    coords = grid.cell_coords(motion.place(points, 0.0)[0])
-    return grid, coords, particle_work(kind, grid.dim)
+    from parsph import case_setup
+    walls, _, fluid = case_setup.tank_geometry(case)
+    motion = case_setup.build_motion(case)
+    grid = case_setup.build_grid(case, derive(case), np.concatenate([fluid, walls]), motion)
+    return (grid, *case_setup.initial_cells(grid, motion, fluid, walls))
 
 
 def layout(grid, coords, work, ranks, method):

@@ -107,19 +107,23 @@ def check_case_inputs(case: Case, ranks: int = 1) -> None:
     points = np.concatenate([fluid, walls])
     grid = build_grid(case, case_derive(case), points, motion)
     if ranks > 1:
-        plan_layout(case, grid, motion.place(points, 0.0)[0], len(fluid), ranks,
+        plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls), ranks,
                     with_counts=False)
 
 
-def plan_layout(case: Case, grid: CellGrid, pos: np.ndarray, n_fluid: int, ranks: int,
-                with_counts=True):
-    """(blocks, layout counts or None) of `ranks` ranks sharing the particles at positions
-    `pos` (the first n_fluid of them fluid) by the case's parallel.decomposition: what the
-    MPI domain's first sort will cut. CaseError if the grid cannot be shared that way."""
-    kind = np.full(len(pos), WALL, dtype=np.int8)
-    kind[:n_fluid] = FLUID
-    coords = grid.cell_coords(pos)
-    work = particle_work(kind, grid.dim)
+def initial_cells(grid: CellGrid, motion: RigidMotion, fluid: np.ndarray, walls: np.ndarray):
+    """(cell coordinates, work units) of the tank-frame fluid and wall points at t = 0:
+    what the MPI domain's first sort cuts the boxes from."""
+    kind = np.concatenate([np.full(len(fluid), FLUID, np.int8),
+                           np.full(len(walls), WALL, np.int8)])
+    coords = grid.cell_coords(motion.place(np.concatenate([fluid, walls]), 0.0)[0])
+    return coords, particle_work(kind, grid.dim)
+
+
+def plan_layout(case: Case, grid: CellGrid, coords, work, ranks: int, with_counts=True):
+    """(blocks, layout counts or None) of `ranks` ranks sharing particles in the cells
+    `coords` with work units `work` (initial_cells) by the case's parallel.decomposition.
+    CaseError if the grid cannot be shared that way."""
     method = case.parallel.decomposition
     try:
         blocks = bisect(grid.counts, ranks, local_layer_work(coords, work), method)

@@ -58,7 +58,8 @@ def _parser():
 
 
 def cmd_info(args):
-    from .case_setup import build_grid, build_motion, plan_layout, tank_geometry
+    from .case_setup import (build_grid, build_motion, initial_cells, plan_layout,
+                             tank_geometry)
     from .config import lattice_rounding
     from .kernels.wendland import kernel_constants
     from .schemes import active_schemes, scheme_label
@@ -73,8 +74,8 @@ def cmd_info(args):
     grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
     layout = None
     if args.ranks is not None:    # (before any output: a rank count that fails prints none)
-        layout = plan_layout(case, grid, motion.place(np.concatenate([fluid, walls]), 0.0)[0],
-                             len(fluid), args.ranks)
+        layout = plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls),
+                             args.ranks)
     print(resolved_case_toml(case))
     n = len(fluid) + len(walls)
     dt_est = d.dt_sound
