@@ -15,8 +15,14 @@ demo: setup
 	$(ENV) NUMBA_NUM_THREADS=1 scripts/mpirun-graceful -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo --overwrite
 	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo/plots
 
+# two pytest workers of one numba thread each, one test file each at a time (the machine
+# has 2 cores, and a test on its own keeps one of them busy most of the time); the Slurm
+# chain runs alone after them: it times its jobs by a step rate it measures first, which a
+# neighbouring test would change under it
 test: setup
-	$(ENV) $(PY) -m pytest -q --color=no --durations=25 tests
+	$(ENV) NUMBA_NUM_THREADS=1 $(PY) -m pytest -q --color=no --durations=25 -n 2 --dist loadfile \
+	  -m "not alone" tests
+	$(ENV) $(PY) -m pytest -q --color=no --durations=5 -m alone tests
 
 bench: setup
 	$(ENV) NUMBA_NUM_THREADS=1 $(PY) benchmarks/throughput.py

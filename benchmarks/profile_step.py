@@ -3,6 +3,7 @@ share of the step, for one rank.
 
     NUMBA_NUM_THREADS=1 python benchmarks/profile_step.py [CASE.toml] [--steps N]
                                                           [--set k=v ...]
+    NUMBA_NUM_THREADS=1 mpiexec -n 2 python -m mpi4py benchmarks/profile_step.py ...
 
 Default: SPHERIC Test 10 (`runs/spheric10.toml`) with its own scheme keys; `--set` turns
 schemes on (e.g. `--set scheme.divergence=vem+ --set scheme.vcs=true`). The kernels are
@@ -12,7 +13,10 @@ run outside the kernels (wall placement, CFL reduction, skin test, sort, halo re
 are wrapped with a timer for N steps. A piece that calls a timed kernel is shown without
 that kernel's time (exclusive times), so the rows add up to the step; "rest of the step"
 is what no row covers (numpy copies and masks of `Solver.step`). Prints one labelled line
-per row, `name: ms per step, % of step`, largest first, and `full step: ... ms`.
+per row, `name: ms per step, % of step`, largest first, and `full step: ... ms`. On
+several ranks it prints one column per rank instead (the owned and halo particles, each
+row's ms per step): the piece whose times differ is the one that unbalances the ranks,
+and the faster rank's wait shows in "halo refresh".
 """
 from __future__ import annotations
 
@@ -92,11 +96,29 @@ def main():
     step_ms = (time.perf_counter() - t0) / args.steps * 1e3
     rows = {name: t / args.steps * 1e3 for name, t in timers.total.items()}
     rows["rest of the step"] = step_ms - sum(rows.values())
-    print(f"[{scheme_label(case)}, {s.p.n} particles, D = {s.dim}, {args.steps} steps, "
-          f"{s.n_sorts} sorts]")
-    for name, ms in sorted(rows.items(), key=lambda kv: -kv[1]):
-        print(f"{name}: {ms:.3f} ms per step, {100 * ms / step_ms:.1f} %")
-    print(f"full step: {step_ms:.2f} ms")
+    dom = s.domain
+    owned = int(s.owned_all.size)
+    every = dom.allgather((rows, step_ms, owned, s.p.n - owned))
+    if dom.rank != 0:
+        return
+    if dom.size == 1:
+        print(f"[{scheme_label(case)}, {s.p.n} particles, D = {s.dim}, {args.steps} steps, "
+              f"{s.n_sorts} sorts]")
+        for name, ms in sorted(rows.items(), key=lambda kv: -kv[1]):
+            print(f"{name}: {ms:.3f} ms per step, {100 * ms / step_ms:.1f} %")
+        print(f"full step: {step_ms:.2f} ms")
+        return
+    # several ranks: one column per rank, so an unbalanced piece stands out (a faster rank
+    # waits for the slower one inside "halo refresh")
+    names = sorted({n for r in every for n in r[0]}, key=lambda n: -max(r[0].get(n, 0.0)
+                                                                          for r in every))
+    print(f"[{scheme_label(case)}, D = {s.dim}, {dom.size} ranks, {args.steps} steps, "
+          f"{s.n_sorts} sorts; ms per step per rank]")
+    print(f"{'owned + halo particles':28s}" + "".join(f"{f'{o} + {h}':>16s}"
+                                                      for _, _, o, h in every))
+    for name in names:
+        print(f"{name:28s}" + "".join(f"{r[0].get(name, 0.0):16.3f}" for r in every))
+    print(f"{'full step':28s}" + "".join(f"{r[1]:16.2f}" for r in every))
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ neighbour ranks, messages and bytes per step (counts), checked against real MPI 
 
     python benchmarks/scaling.py counts [--ranks 2 4 8 16 32]
     python benchmarks/scaling.py validate [--ranks 2 4 8] [--steps N]
-    python benchmarks/scaling.py timings [--steps N] [--dp 0.002] [--dp3d 0.03]
+    python benchmarks/scaling.py timings [--steps N] [--rounds R] [--dp 0.002] [--dp3d 0.03]
 
 counts: for the 3-D SPHERIC Test 2 dam break (runs/dambreak3d.toml, dp 0.04 m, 43,656
 particles) and 2-D SPHERIC Test 10 (runs/spheric10.toml, dp 2 mm, 26,396 particles) at
@@ -22,7 +22,11 @@ messages and bytes over N steps, against the prediction; prints `match` or the d
 timings: strong scaling 1 -> 2 ranks (and 1 rank x 2 numba threads) for SPHERIC Test 10
 at dp, the developed 2-D dam break (~25,000 particles, continued from its state at
 t = 0.3 s, a re-sort every few steps), and the 3-D dam break at dp3d; a weak pair (0.9 m
-tank on 1 rank, 1.8 m on 2). Prints ms per step, particle-steps/s per core, the parallel
+tank on 1 rank, 1.8 m on 2). Beside them, two independent one-rank runs at once (one per
+core): their efficiency (one-rank time alone over the time of each when both run) is what
+the machine's two cores give work that never communicates, the ceiling of the 2-rank
+figure. The configurations of a case run alternated, R rounds, and the fastest run of
+each counts. Prints ms per step, particle-steps/s per core, the parallel
 efficiency against 1 rank, and the halo and sort time per step.
 """
 from __future__ import annotations
@@ -197,7 +201,11 @@ if world()[0] == 0:
 '''
 
 
-def run(nranks, threads, case, steps, overrides):
+def run(nranks, threads, case, steps, overrides, copies=1):
+    """(particles, s per step, refresh s, sort s, re-cuts, sorts per step) of `steps` steps
+    on nranks ranks x threads numba threads. copies = 2: two independent one-rank runs at
+    once, one pinned to each core, and the slower one's figures (what this machine's two
+    cores give two jobs that never communicate: the ceiling of any 2-rank efficiency)."""
     with tempfile.NamedTemporaryFile("w", suffix=".py", delete=False) as f:
         f.write(WORKER)
     env = dict(os.environ, NUMBA_NUM_THREADS=str(threads), OMPI_ALLOW_RUN_AS_ROOT="1",
@@ -206,12 +214,19 @@ def run(nranks, threads, case, steps, overrides):
     if nranks > 1:
         cmd = ["mpiexec", "-n", str(nranks), "--bind-to", "core", sys.executable, "-m",
                "mpi4py"] + cmd[1:]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=3600)
-    line = next((x for x in out.stdout.splitlines() if x.startswith("RESULT")), None)
-    if line is None:
-        raise SystemExit(out.stdout[-2000:] + out.stderr[-2000:])
-    n, step_s, refresh_s, sort_s, recuts, sorts = line.split()[1:]
-    return int(n), float(step_s), float(refresh_s), float(sort_s), int(recuts), float(sorts)
+    cmds = [cmd] if copies == 1 else [["taskset", "-c", str(k)] + cmd for k in range(copies)]
+    procs = [subprocess.Popen(c, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              env=env) for c in cmds]
+    results = []
+    for proc in procs:
+        stdout, stderr = proc.communicate(timeout=3600)
+        line = next((x for x in stdout.splitlines() if x.startswith("RESULT")), None)
+        if line is None:
+            raise SystemExit(stdout[-2000:] + stderr[-2000:])
+        n, step_s, refresh_s, sort_s, recuts, sorts = line.split()[1:]
+        results.append((int(n), float(step_s), float(refresh_s), float(sort_s), int(recuts),
+                        float(sorts)))
+    return max(results, key=lambda r: r[1])
 
 
 
@@ -237,20 +252,34 @@ def cmd_timings(args):
                          (f"dambreak dp={args.dambreak_dp:g} t=0.3", developed, []),
                          (f"dambreak3d dp={args.dp3d:g}", ROOT / "runs" / "dambreak3d.toml",
                           [f"particles.dp={args.dp3d}"])):
-        one = None
-        for label, nr, th in (("1 rank x 1 thread", 1, 1), ("2 ranks x 1 thread", 2, 1),
-                              ("1 rank x 2 threads", 1, 2)):
-            n, st, rf, so, _, sorts = run(nr, th, c, args.steps, ov)
+        configurations = (("1 rank x 1 thread", 1, 1, 1), ("2 ranks x 1 thread", 2, 1, 1),
+                          ("1 rank x 2 threads", 1, 2, 1),
+                          ("2 one-rank runs at once", 1, 1, 2))
+        best = {}
+        for _ in range(args.rounds):    # alternated, the fastest of each kept
+            for label, nr, th, copies in configurations:
+                result = run(nr, th, c, args.steps, ov, copies)
+                if label not in best or result[1] < best[label][1]:
+                    best[label] = result
+        one = best[configurations[0][0]][1]
+        for label, nr, th, copies in configurations:
+            n, st, rf, so, _, sorts = best[label]
             cores = nr * th
-            one = one or st
-            eff = one / (st * cores)
+            # two separate runs: each did the one-rank work, so t1 / t is the efficiency
+            eff = one / st if copies > 1 else one / (st * cores)
             print(f"{'strong ' + title + ': ' + label:40s} {n:9d} {st * 1e3:8.2f} "
                   f"{n / st / cores:15.4g} {eff:5.2f} {rf * 1e3:8.2f} {so * 1e3:8.2f} "
                   f"{sorts:10.2f}", flush=True)
     # weak: the same particles per rank, 1 rank with the 0.9 m tank against 2 ranks with a
     # tank twice as long (1.8 m) at the same dp
-    n1, st1, *_ = run(1, 1, case, args.steps, base)
-    n2, st2, rf, so, _, sorts = run(2, 1, case, args.steps, base + ["tank.length=1.8"])
+    weak1 = weak2 = None
+    for _ in range(args.rounds):
+        r1 = run(1, 1, case, args.steps, base)
+        r2 = run(2, 1, case, args.steps, base + ["tank.length=1.8"])
+        weak1 = r1 if weak1 is None or r1[1] < weak1[1] else weak1
+        weak2 = r2 if weak2 is None or r2[1] < weak2[1] else weak2
+    n1, st1, *_ = weak1
+    n2, st2, rf, so, _, sorts = weak2
     print(f"{'weak: 1 rank, 0.9 m tank':40s} {n1:9d} {st1 * 1e3:8.2f} {n1 / st1:15.4g}")
     print(f"{'weak: 2 ranks, 1.8 m tank':40s} {n2:9d} {st2 * 1e3:8.2f} {n2 / st2 / 2:15.4g} "
           f"{st1 / st2 * (n2 / 2) / n1:5.2f} {rf * 1e3:8.2f} {so * 1e3:8.2f} {sorts:10.2f}")
@@ -266,6 +295,9 @@ def main():
     v.add_argument("--steps", type=int, default=20)
     t = sub.add_parser("timings", help="1 and 2 ranks on this machine")
     t.add_argument("--steps", type=int, default=200)
+    t.add_argument("--rounds", type=int, default=3,
+                   help="alternated rounds of the configurations; the fastest run of each "
+                        "is kept (this machine's speed drifts by tens of per cent)")
     t.add_argument("--dp", type=float, default=0.002)
     t.add_argument("--dambreak-dp", type=float, default=0.01,
                    help="dam-break resolution (0.01 m: ~25,000 particles)")

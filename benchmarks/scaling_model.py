@@ -16,10 +16,12 @@ particles x neighbours / the pair rate of every pass, the fluid interaction's in
 for the liquid cube, the time per fluid particle by the balancing's work units (3-D: a
 fluid particle 23 units, a wall 1);
 the refreshes, bytes per halo particle, reductions and sorts per step are counted on one
-rank (benchmarks/traffic.py). The kernels compute on halo copies as on owned particles
-(their results are overwritten by the owners' at the next refresh), so f_halo = 1 as the
-code stands; the model also gives f_halo = 0, the code with the kernels restricted to
-owned rows. Networks: 100 Gb/s with 1.5 us latency (an InfiniBand-class cluster), and this
+rank (benchmarks/traffic.py). Only owned particles have a neighbour list and are computed
+(halo copies are overwritten by the owners' values at each refresh), so f_halo = 0 is the
+code as it stands (a halo row still costs its share of the per-particle passes, the Tait
+pressure, the wall placement, a few per cent of a particle's step, which the model
+neglects); f_halo = 1 is the code before that, which computed its halo copies as well,
+kept for comparison. Networks: 100 Gb/s with 1.5 us latency (an InfiniBand-class cluster), and this
 machine's shared memory as measured by a ping-pong of two ranks here.
 
 Validation (unless --no-validate): the 3-D dam break (43,656 particles) and the 2-D

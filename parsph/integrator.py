@@ -21,6 +21,7 @@ from .config import Case, Derived
 from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
+from .kernels.fluid import has_fluid_neighbour
 from .kernels.maxima import largest, largest_distance, largest_norm
 from .kernels.record import InteractionTerms, KernelConstants, Neighbours, SweepSwitches
 from .kernels.rigid import copy_rows, place_rows, rotate_rows
@@ -89,7 +90,7 @@ class Solver:
         self.n0 = 0
         self.box = (np.array(self.grid.origin), np.array(self.grid.upper))
         self.n_sorts = 0
-        self.index_rows()     # (the walls are placed before the first sort)
+        self.wall_rows = np.flatnonzero(particles.kind == WALL)   # placed before the sort
         self.place_walls(self.time)
         self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
         self.preinteraction()
@@ -102,9 +103,11 @@ class Solver:
     # ---- pieces of the step ----------------------------------------------------------
 
     def cells(self):
-        """The neighbour list (kernels.record.Neighbours) every pass of the step iterates."""
-        return Neighbours(self.domain.nb_start, self.domain.nb_index, self.fluid_rows,
-                          self.wall_rows)
+        """The neighbour list (kernels.record.Neighbours) every pass of the step iterates:
+        the owned particles' lists and rows. Halo copies have empty lists and are not
+        computed: their owners' values overwrite them at the next refresh."""
+        return Neighbours(self.domain.nb_start, self.domain.nb_index, self.owned_fluid,
+                          self.owned_wall, self.wet_wall, self.dry_wall)
 
     def place_walls(self, t):
         p = self.p
@@ -125,12 +128,17 @@ class Solver:
         self.index_rows()
 
     def index_rows(self):
-        """The rows of each kind, and the owned ones, for the kernels and reductions until
-        the next sort (kinds change only where a particle is lost, and a sort follows)."""
-        self.fluid_rows = np.flatnonzero(self.p.kind == FLUID)
+        """The rows the kernels and reductions work on until the next sort (kinds change
+        only where a particle is lost, and a sort follows): every wall, owned or halo copy
+        (each rank places the walls it holds), and the owned rows of each kind."""
         self.wall_rows = np.flatnonzero(self.p.kind == WALL)
         self.owned_all = self.owned_rows()
         self.owned_fluid = self.owned_rows(FLUID)
+        self.owned_wall = self.owned_rows(WALL)
+        wet = has_fluid_neighbour(self.domain.nb_start, self.domain.nb_index, self.p.kind,
+                                  self.owned_wall)
+        self.wet_wall = self.owned_wall[wet]
+        self.dry_wall = self.owned_wall[~wet]
 
     def owned_rows(self, kind=None):
         """Indices of the particles this rank owns (of one kind, if given)."""
@@ -301,7 +309,7 @@ class Solver:
         p.rho_n[:] = p.rho
         p.psi_n[:] = p.psi
         dt_p = self.stage_interaction()
-        self.k.predictor_update(p.view(), p.step_start(), p.rates(), self.kc, dt)
+        self.k.predictor_update(p.view(), self.owned_fluid, p.step_start(), p.rates(), self.kc, dt)
         self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
         if self.moved_past_skin():
@@ -314,8 +322,9 @@ class Solver:
             p.shift += p.shift_ops
         lost_reason = np.zeros(p.n, dtype=np.int8)
         vem_cap = self.case.scheme.vem_threshold if self.divergence != "none" else -1.0
-        self.k.corrector_update(p.view(), p.step_start(), p.rates(), p.acc_vem, vem_cap,
-                                p.shift, self.kc, dt, *self.box, lost_reason)
+        self.k.corrector_update(p.view(), self.owned_fluid, p.step_start(), p.rates(),
+                                p.acc_vem, vem_cap, p.shift, self.kc, dt, *self.box,
+                                lost_reason)
         w = p.kind == WALL
         np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
         self.time = t0 + dt

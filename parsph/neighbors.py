@@ -137,14 +137,16 @@ def cell_of(px, py, pz, origin, inv_cell, shape, dim):
 @functools.cache
 def _scanner(dim):
     @numba.njit(parallel=True, cache=True)
-    def scan_neighbours(pos, cell_x, cell_row, cell_start, shape, radius2, start, index,
-                        fill):
-        """The neighbours of every i within sqrt(radius2), in (cell, gid) order: without
-        `fill`, their number into start[i + 1]; with it, the neighbours themselves into
-        index[start[i]:start[i + 1]] (start the running sum of the counts)."""
+    def scan_neighbours(pos, rows, cell_x, cell_row, cell_start, shape, radius2, start,
+                        index, fill):
+        """The neighbours within sqrt(radius2) of every particle i in `rows`, in (cell,
+        gid) order: without `fill`, their number into start[i + 1]; with it, the neighbours
+        themselves into index[start[i]:start[i + 1]] (start the running sum of the counts).
+        The other particles keep start[i + 1] = 0: an empty list."""
         ncx = shape[0]
         ncy = shape[1]
-        for i in numba.prange(pos.shape[0]):
+        for row in numba.prange(rows.shape[0]):
+            i = rows[row]
             xi, yi, zi = load(pos, i, dim)
             c = 0
             k = start[i]
@@ -171,29 +173,32 @@ class NeighbourListBuilder:
     pass of the step; valid while no particle has moved more than skin/2 since the sort.
     Two scans of the 3^D cells: the first counts each particle's neighbours, the second
     writes them where the running sum of the counts puts them, so the list is built in
-    place, with no buffer of fixed-width rows."""
+    place, with no buffer of fixed-width rows. Only the particles of `rows` get a list:
+    a rank lists its owned particles, whose sums are its results, and leaves its halo
+    copies (whose neighbourhoods it holds only in part) with none."""
 
-    def build(self, pos, cell_x, cell_row, cell_start, shape, radius):
+    def build(self, pos, rows, cell_x, cell_row, cell_start, shape, radius):
         n = pos.shape[0]
         scan = _scanner(pos.shape[1])
         start = np.zeros(n + 1, dtype=np.uint64)
         index = np.empty(0, dtype=np.uint32)
-        scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, start, index, False)
+        r2 = radius * radius
+        scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, False)
         np.cumsum(start, out=start)
         index = np.empty(int(start[-1]), dtype=np.uint32)
-        scan(pos, cell_x, cell_row, cell_start, shape, radius * radius, start, index, True)
+        scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, True)
         return start, index
 
 
-def index_sorted(grid, builder, particles, sorted_cell, from_sorted_positions=False):
+def index_sorted(grid, builder, particles, sorted_cell, listed, from_sorted_positions=False):
     """After particles were put in (cell, gid) order: their cell column and row, the
     positions the sort was made from (pos_sorted: the current positions, or, when
     `from_sorted_positions`, the stored ones of an earlier sort being rebuilt), the cell
-    ranges and the neighbour list built from those positions."""
+    ranges and the neighbour list, built from those positions for the rows `listed`."""
     if not from_sorted_positions:
         particles.pos_sorted[:] = particles.pos
     cell_start = grid.cell_start(sorted_cell)
-    nb_start, nb_index = builder.build(particles.pos_sorted, sorted_cell % grid.ncx,
+    nb_start, nb_index = builder.build(particles.pos_sorted, listed, sorted_cell % grid.ncx,
                                        sorted_cell // grid.ncx, cell_start, grid.shape3,
                                        grid.cell)
     return cell_start, nb_start, nb_index

@@ -45,8 +45,9 @@ WARN_S = 15                   # --signal=USR1@15
 NO_PROGRESS_S = 300
 CHAIN_CAP_S = 3 * 3600
 
-pytestmark = pytest.mark.skipif(os.environ.get("PARSPH_NO_SLURM") == "1",
-                                reason="PARSPH_NO_SLURM=1: Slurm tests skipped on request")
+pytestmark = [pytest.mark.skipif(os.environ.get("PARSPH_NO_SLURM") == "1",
+                                 reason="PARSPH_NO_SLURM=1: Slurm tests skipped on request"),
+              pytest.mark.alone]
 
 
 def job_env(**extra):

@@ -125,6 +125,19 @@ def neighbour_sums(P, volume, nb, kc, i, own, sums, accept, terms, dim):
     return sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti
 
 
+@numba.njit(cache=True)
+def has_fluid_neighbour(nb_start, nb_index, kind, rows):
+    """Mask over `rows`: does the neighbour list of the particle hold a fluid particle?"""
+    out = np.zeros(rows.shape[0], dtype=np.bool_)
+    for row in range(rows.shape[0]):
+        b = rows[row]
+        for k in range(nb_start[b], nb_start[b + 1]):
+            if kind[nb_index[k]] == FLUID:
+                out[row] = True
+                break
+    return out
+
+
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
@@ -136,7 +149,9 @@ def build(dim):
             rho_b = rho0 (p_b/B + 1)^(1/gamma)
 
         a_b (P.wall_acc) is the wall's acceleration; zeros reproduce DualSPHysics+, which
-        uses g alone. Writes P.press[b] and P.rho[b] of wall particles only.
+        uses g alone. Writes P.press[b] and P.rho[b] of the walls nb.wet_wall and
+        nb.dry_wall only; a dry wall (no fluid in its list) has no fluid within 2h until
+        the next sort, so p_b = 0 without a look at its neighbours.
         """
         pos = P.pos
         rho = P.rho
@@ -145,7 +160,12 @@ def build(dim):
         wall_acc = P.wall_acc
         nb_start = nb.start
         nb_index = nb.index
-        walls = nb.wall
+        dry = nb.dry_wall
+        for row in prange(dry.shape[0]):
+            b = dry[row]
+            press[b] = 0.0
+            rho[b] = kc.rho0 * (0.0 / kc.B + 1.0) ** kc.inv_gamma
+        walls = nb.wet_wall
         for row in prange(walls.shape[0]):
             b = walls[row]
             xb, yb, zb = load(pos, b, dim)

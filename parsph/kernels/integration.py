@@ -24,9 +24,9 @@ from .space import dot, load, store
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def predictor_update(P, start, rates, kc, dt):
-        """The half step of the fluid particles from the state at t^n (`start`, a
-        kernels.record.StepStart) with `rates` into P.pos, P.vel, P.rho, P.psi."""
+    def predictor_update(P, rows, start, rates, kc, dt):
+        """The half step of the fluid particles of `rows` from the state at t^n (`start`,
+        a kernels.record.StepStart) with `rates` into P.pos, P.vel, P.rho, P.psi."""
         kind = P.kind
         pos = P.pos
         vel = P.vel
@@ -40,7 +40,8 @@ def build(dim):
         drho = rates.drho
         dpsi = rates.dpsi
         half = 0.5 * dt
-        for i in prange(pos.shape[0]):
+        for row in prange(rows.shape[0]):
+            i = rows[row]
             if kind[i] != FLUID:
                 continue
             rho[i] = rho_n[i] + half * drho[i]
@@ -53,9 +54,10 @@ def build(dim):
             store(pos, i, x + half * ux, y + half * uy, z + half * uz, dim)
 
     @numba.njit(parallel=True, cache=True)
-    def corrector_update(P, start, rates, acc_vem, vem_cap, shift, kc, dt, box_lo, box_hi,
-                         lost_reason):
-        """Full-step update from `start` with `rates`, into P.pos, P.vel, P.rho, P.psi.
+    def corrector_update(P, rows, start, rates, acc_vem, vem_cap, shift, kc, dt, box_lo,
+                         box_hi, lost_reason):
+        """Full-step update of the fluid particles of `rows` from `start` with `rates`,
+        into P.pos, P.vel, P.rho, P.psi (lost_reason is 0 outside `rows`).
         acc_vem, the VEM/VEM+ acceleration, is added to rates.acc with its magnitude
         capped at vem_cap * |acc| (docs/theory.md §5.3; vem_cap = 0: no cap; vem_cap < 0:
         VEM off). shift is added to the position (VCS + OPS). Flags particles that must be
@@ -78,8 +80,9 @@ def build(dim):
         rho_min = kc.rho_min
         rho_max = kc.rho_max
         move_limit = kc.move_limit
-        for i in prange(pos.shape[0]):
-            lost_reason[i] = 0
+        lost_reason[:] = 0
+        for row in prange(rows.shape[0]):
+            i = rows[row]
             if kind[i] != FLUID:
                 continue
             eps = -(drho[i] / rho[i]) * dt

@@ -6,7 +6,7 @@ tuples, which numba passes by value and unpacks at compile time):
 - `Particles`: the per-particle fields a pair loop reads of a particle and of its
   neighbours (`ParticleSet.view()`), read as `P.pos`, `P.rho`, ...;
 - `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`) and the rows of
-  each kind (`nb.fluid`, `nb.wall`);
+  each kind (`nb.fluid`, `nb.wall`; the walls also split by whether fluid is in reach);
 - `InteractionTerms`: which optional terms a fluid-interaction kernel is compiled with;
 - `Rates`: what the fluid interaction computes and the time integration consumes;
 - `StepStart`: the state at t^n that the predictor and the corrector start from;
@@ -75,7 +75,10 @@ Neighbours = namedtuple("Neighbours", [
     "index",     # uint32, in (cell, gid) order (unsigned: see kernels.space.pair)
     "fluid",     # int64 rows of the fluid particles, ascending: a prange over them gives
     "wall",      # each thread its share of the work (the rows of one kind are not spread
-])               # evenly over the index range); int64 rows of the wall particles
+                 # evenly over the index range); int64 rows of the wall particles
+    "wet_wall",  # int64 rows of the walls with a fluid particle in their list, and of
+    "dry_wall",  # those without (the list holds every pair within 2h until the next sort)
+])
 
 InteractionTerms = namedtuple("InteractionTerms", [
     "hpdc",                  # the HPDC terms of the momentum and of dpsi/dt

@@ -261,7 +261,7 @@ class MPIDomain:
     def sort(self, particles, carry=None, from_sorted_positions=False):
         """Migrate owned particles to the rank of their cell (re-cutting the boxes when the
         imbalance passes the threshold), rebuild the halos, order owned + halo by
-        (cell, gid), rebuild the cell ranges and the neighbour list."""
+        (cell, gid), rebuild the cell ranges and the neighbour list of the owned particles."""
         if self.blocks is None and self._distributed_start:
             self.owned_mask = np.ones(particles.n, dtype=bool)   # cut below, then migrate
         elif self.blocks is None:
@@ -324,7 +324,8 @@ class MPIDomain:
             idx = np.flatnonzero(origin == q)
             self._recv[q] = idx[np.argsort(gid[idx], kind="stable")]
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
-            self.grid, self.neighbours, particles, sorted_cell, from_sorted_positions)
+            self.grid, self.neighbours, particles, sorted_cell,
+            np.flatnonzero(self.owned_mask), from_sorted_positions)
 
     def _halo_rows(self, coords):
         """{peer: the owned particles (local rows) in the cells adjacent to its box}; only

@@ -36,7 +36,8 @@ class SerialDomain:
         order, sorted_cell = self.grid.sort_order(key, particles.gid)
         particles.take(order, carry)
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
-            self.grid, self.neighbours, particles, sorted_cell, from_sorted_positions)
+            self.grid, self.neighbours, particles, sorted_cell, np.arange(particles.n),
+            from_sorted_positions)
 
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
