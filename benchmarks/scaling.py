@@ -230,6 +230,18 @@ def run(nranks, threads, case, steps, overrides, copies=1):
 
 
 
+def fastest(rounds, runs):
+    """{key: the fastest of `rounds` results of run(*runs[key])}, the runs alternated in
+    each round (this machine's speed drifts by tens of per cent within minutes)."""
+    best = {}
+    for _ in range(rounds):
+        for key, run_args in runs.items():
+            result = run(*run_args)
+            if key not in best or result[1] < best[key][1]:
+                best[key] = result
+    return best
+
+
 def cmd_timings(args):
     case = ROOT / "runs" / "spheric10.toml"
     base = [f"particles.dp={args.dp}"]
@@ -255,12 +267,8 @@ def cmd_timings(args):
         configurations = (("1 rank x 1 thread", 1, 1, 1), ("2 ranks x 1 thread", 2, 1, 1),
                           ("1 rank x 2 threads", 1, 2, 1),
                           ("2 one-rank runs at once", 1, 1, 2))
-        best = {}
-        for _ in range(args.rounds):    # alternated, the fastest of each kept
-            for label, nr, th, copies in configurations:
-                result = run(nr, th, c, args.steps, ov, copies)
-                if label not in best or result[1] < best[label][1]:
-                    best[label] = result
+        best = fastest(args.rounds, {label: (nr, th, c, args.steps, ov, copies)
+                                     for label, nr, th, copies in configurations})
         one = best[configurations[0][0]][1]
         for label, nr, th, copies in configurations:
             n, st, rf, so, _, sorts = best[label]
@@ -272,14 +280,10 @@ def cmd_timings(args):
                   f"{sorts:10.2f}", flush=True)
     # weak: the same particles per rank, 1 rank with the 0.9 m tank against 2 ranks with a
     # tank twice as long (1.8 m) at the same dp
-    weak1 = weak2 = None
-    for _ in range(args.rounds):
-        r1 = run(1, 1, case, args.steps, base)
-        r2 = run(2, 1, case, args.steps, base + ["tank.length=1.8"])
-        weak1 = r1 if weak1 is None or r1[1] < weak1[1] else weak1
-        weak2 = r2 if weak2 is None or r2[1] < weak2[1] else weak2
-    n1, st1, *_ = weak1
-    n2, st2, rf, so, _, sorts = weak2
+    weak = fastest(args.rounds, {1: (1, 1, case, args.steps, base),
+                                 2: (2, 1, case, args.steps, base + ["tank.length=1.8"])})
+    n1, st1, *_ = weak[1]
+    n2, st2, rf, so, _, sorts = weak[2]
     print(f"{'weak: 1 rank, 0.9 m tank':40s} {n1:9d} {st1 * 1e3:8.2f} {n1 / st1:15.4g}")
     print(f"{'weak: 2 ranks, 1.8 m tank':40s} {n2:9d} {st2 * 1e3:8.2f} {n2 / st2 / 2:15.4g} "
           f"{st1 / st2 * (n2 / 2) / n1:5.2f} {rf * 1e3:8.2f} {so * 1e3:8.2f} {sorts:10.2f}")
