@@ -9,14 +9,14 @@ Default: SPHERIC Test 10 (`runs/spheric10.toml`) with its own scheme keys; `--se
 schemes on (e.g. `--set scheme.divergence=vem+ --set scheme.vcs=true`). The kernels are
 compiled (or loaded from numba's cache) by warm-up steps first. Then every kernel of the
 solver's kernel set, the fluid interaction, the Tait pressure, and the solver pieces that
-run outside the kernels (wall placement, CFL reduction, skin test, sort, halo refresh)
-are wrapped with a timer for N steps. A piece that calls a timed kernel is shown without
+run outside the kernels (wall placement, CFL maxima, skin test, sort, halo refresh, the
+step's reductions) are wrapped with a timer for N steps. A piece that calls a timed kernel is shown without
 that kernel's time (exclusive times), so the rows add up to the step; "rest of the step"
 is what no row covers (numpy copies and masks of `Solver.step`). Prints one labelled line
 per row, `name: ms per step, % of step`, largest first, and `full step: ... ms`. On
 several ranks it prints one column per rank instead (the owned and halo particles, each
 row's ms per step): the piece whose times differ is the one that unbalances the ranks,
-and the faster rank's wait shows in "halo refresh".
+and the faster rank's wait shows in "halo refresh" and "reductions".
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ from parsph.schemes import scheme_label
 from parsph.simulation import build_solver
 
 ROOT = Path(__file__).resolve().parent.parent
-SOLVER_PIECES = ("place_walls", "cfl_dt", "moved_past_skin", "sort", "owned_rows",
+SOLVER_PIECES = ("place_walls", "local_dt_maxima", "local_move", "sort", "owned_rows",
                  "account_lost")
 
 
@@ -69,6 +69,8 @@ def instrument(solver, timers):
         setattr(solver, name, timers.wrap(name, getattr(solver, name)))
     domain = solver.domain
     domain.refresh = timers.wrap("halo refresh", domain.refresh)
+    # the step's folded reductions (CFL maxima, skin test, losses, stop vote)
+    domain.allmax_each = timers.wrap("reductions", domain.allmax_each)
     for name in ("tait_pressure", "largest", "largest_norm", "largest_distance",
                  "place_rows", "rotate_rows", "copy_rows"):
         if hasattr(integrator, name):

@@ -149,14 +149,18 @@ class Solver:
             mask &= p.kind == kind
         return np.flatnonzero(mask)
 
-    def moved_past_skin(self):
-        """Has any particle moved more than half the skin since the last sort (a global
-        decision, so every rank count sorts at the same steps)? Until then the neighbour
-        list of the last sort holds every pair closer than 2h."""
+    def local_move(self):
+        """The largest distance an owned particle has moved since the last sort [m] (halo
+        positions may be stale until refreshed; their owners count them)."""
         p = self.p
-        # halo positions may be stale until refreshed
-        local = largest_distance(self.owned_all, p.pos, p.pos_sorted)
-        return self.domain.allmax(local) > 0.5 * (self.d.cell_size - self.d.support)
+        return largest_distance(self.owned_all, p.pos, p.pos_sorted)
+
+    def past_skin(self, move):
+        """Has a particle moved more than half the skin since the last sort? `move` is the
+        largest local_move over the ranks (a global decision, so every rank count sorts at
+        the same steps). Until then the neighbour list of the last sort holds every pair
+        closer than 2h."""
+        return move > 0.5 * (self.d.cell_size - self.d.support)
 
     def preinteraction(self, include_walls=False):
         """L matrix, normals, categories and the start-of-step diagnostics (§8, §11);
@@ -259,13 +263,17 @@ class Solver:
         fluid = p.kind[own] == FLUID
         return float(self.domain.allmax(float(p.kernel_sum[own][fluid].max(initial=-np.inf))))
 
-    def stage_interaction(self):
-        """Pressures, dummy-wall BC and the fluid interaction at the current stage; returns
-        the CFL time step of §10.1 for this stage."""
+    def stage_forces(self):
+        """Pressures, dummy-wall BC and the fluid interaction at the current stage (the
+        rates of change of the owned particles)."""
         p = self.p
         self.wall_pressure(p.rho, p.press)
         self.domain.refresh(p, "press", "rho")
         self.interaction(p.view(), self.cells(), self.kc, p.rates())
+
+    def stage_interaction(self):
+        """stage_forces, and the CFL time step of §10.1 for this stage."""
+        self.stage_forces()
         return self.cfl_dt()
 
     def wall_pressure(self, rho, press):
@@ -275,14 +283,20 @@ class Solver:
         tait_pressure(rho, ph.rho0, self.d.B, ph.gamma, press)
         self.k.dummy_wall_pressure(p.view(rho=rho, press=press), self.cells(), self.kc)
 
+    def local_dt_maxima(self):
+        """[max |a|, max |u|, max viscdt] over the owned fluid, the inputs of the CFL time
+        step (§10.1), before their reduction over the ranks."""
+        p, fluid = self.p, self.owned_fluid
+        return [largest_norm(fluid, p.acc), largest_norm(fluid, p.vel),
+                largest(fluid, p.viscdt)]
+
     def cfl_dt(self):
-        p, d = self.p, self.d
-        fluid = self.owned_fluid
-        ace_max = largest_norm(fluid, p.acc)
-        vel_max = largest_norm(fluid, p.vel)
-        visc_max = largest(fluid, p.viscdt)
-        ace_max, vel_max, visc_max = self.domain.allmax_each(
-            np.array([ace_max, vel_max, visc_max]))
+        return self.dt_from_maxima(self.domain.allmax_each(np.array(self.local_dt_maxima())))
+
+    def dt_from_maxima(self, maxima):
+        """The CFL time step of §10.1 from the maxima of local_dt_maxima over all ranks."""
+        d = self.d
+        ace_max, vel_max, visc_max = (float(m) for m in maxima)
         dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf
         dt2 = d.h / (max(d.c0, 10.0 * vel_max) + d.h * visc_max)
         dt = self.case.time.cfl * min(dt1, dt2)
@@ -299,7 +313,11 @@ class Solver:
 
     # ---- the step ----------------------------------------------------------------------
 
-    def step(self):
+    def step(self, vote=0):
+        """One symplectic step. Its collectives are folded: one reduction after each stage
+        (the stage's CFL maxima with the skin test, and after the corrector also whether a
+        particle was lost and the caller's `vote`, a non-negative integer every rank
+        casts: the run loop's stop agreement rides on it). Returns the largest vote."""
         p = self.p
         dt = self.dt
         t0 = self.time
@@ -308,13 +326,18 @@ class Solver:
         p.vel_n[:] = p.vel
         p.rho_n[:] = p.rho
         p.psi_n[:] = p.psi
-        dt_p = self.stage_interaction()
+        self.stage_forces()
+        local = self.local_dt_maxima()
         self.k.predictor_update(p.view(), self.owned_fluid, p.step_start(), p.rates(), self.kc, dt)
-        self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.place_walls(t0 + 0.5 * dt)
-        if self.moved_past_skin():
-            self.sort()
-        dt_c = self.stage_interaction()
+        agreed = self.domain.allmax_each(np.array(local + [self.local_move()]))
+        dt_p = self.dt_from_maxima(agreed[:3])
+        if self.past_skin(agreed[3]):
+            self.sort()       # rebuilds the halo from the owners' values
+        else:
+            self.domain.refresh(p, "pos", "vel", "rho", "psi")
+        self.stage_forces()
+        local = self.local_dt_maxima()
         if not self.vcs:
             p.shift[:] = 0.0
         if self.ops:
@@ -329,14 +352,19 @@ class Solver:
         np.maximum(p.rho, self.case.physics.rho0, out=p.rho, where=w)
         self.time = t0 + dt
         self.step_count += 1
-        n_lost = self.account_lost(lost_reason)
         self.place_walls(self.time)
-        if n_lost or self.moved_past_skin():
+        any_lost = float(np.any(lost_reason[self.domain.owned(p)]))
+        agreed = self.domain.allmax_each(np.array(local + [self.local_move(), any_lost,
+                                                           float(vote)]))
+        dt_c = self.dt_from_maxima(agreed[:3])
+        n_lost = self.account_lost(lost_reason) if agreed[4] > 0 else 0
+        if n_lost or self.past_skin(agreed[3]):
             self.sort(between_steps=True)
         else:   # the halo copies of what the corrector changed, from their owners
             self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
+        return int(agreed[5])
 
     def ops_shift(self, ops_dt, dt):
         """The OPS shift (kernels.shifting) with the per-particle time scales ops_dt, into

@@ -384,8 +384,10 @@ class Run:
         except WriteError as e:
             self.log(f"could not write the failed state: {e}")
 
-    def stop_request(self, wall_start, last_ckpt_wall):
-        """(stop code, wall checkpoint due), agreed by all ranks."""
+    def stop_vote(self, wall_start, last_ckpt_wall):
+        """This rank's vote on stopping and on a wall-clock checkpoint, 2 * stop code +
+        (checkpoint due), as the step is about to be taken: the step's last reduction
+        agrees on it (Solver.step), so the run loop needs no collective of its own."""
         now = wallclock.perf_counter()
         code = self.signals.requested
         budget = self.case.time.wall_budget
@@ -393,7 +395,11 @@ class Run:
             code = max(code, STOP_WALL_BUDGET)
         every = self.case.checkpoint.every_wall_time
         due = int(every > 0 and now - last_ckpt_wall >= every)
-        agreed = self.solver.domain.allmax(2 * code + due)
+        return 2 * code + due
+
+    @staticmethod
+    def stop_request(agreed):
+        """(stop code, checkpoint due) from the largest vote over the ranks."""
         return agreed // 2, bool(agreed % 2) or agreed // 2 != STOP_NONE
 
     def run(self, t_end=None, signals=None):
@@ -426,7 +432,7 @@ class Run:
         with scope as self.signals:
             try:
                 while s.time < t_end and not (max_steps and s.step_count >= max_steps):
-                    s.step()
+                    agreed = s.step(self.stop_vote(start, last_ckpt))
                     self.write_outputs()
                     for line in s.lost_log[n_logged_lost:]:
                         self.log(line)
@@ -436,7 +442,7 @@ class Run:
                         last = now
                         self.progress(now - start, s.step_count - step0, s.time - t_start,
                                       t_end)
-                    stop, wall_due = self.stop_request(start, last_ckpt)
+                    stop, wall_due = self.stop_request(agreed)
                     if self.ckpt_schedule.due(s.time) or wall_due:
                         self.write_checkpoint()
                         last_ckpt = wallclock.perf_counter()

@@ -1,22 +1,21 @@
 """Each enhanced scheme does its job: runs that differ only in the scheme under test
-(docs/theory.md §5-§8, §12; docs/benchmarks.md §2), plus the all-schemes robustness run.
+(docs/theory.md §5-§8, §12; docs/benchmarks.md §2). The all-schemes robustness run (10^4
+steps of SPHERIC Test 10) is in tests/test_long_run.py.
 
 Cases: the circular tank of docs/benchmarks.md §2 (runs/circular_tank.toml, R = 0.15 m, swayed
 near resonance) at dp = 0.01 m (324 fluid particles, ~12 200 steps for 2 s); a coarse
-dam break for the OPS surface projection; SPHERIC Test 10 at its own dp = 0.004 m for the
-10^4-step robustness run. Every simulation runs once (module-scoped cache) and the tests
+dam break for the OPS surface projection. Every simulation runs once (module-scoped cache) and the tests
 compare time averages over the second half of the run, after the start-up transient
 (the lattice settling into the gaps left along the curved wall).
 
 Budget, measured on the 2-core development machine (otherwise idle): the six
 circular-tank runs 24-30 s each on one thread (2 min 45 s for tests 1-4), the dam break
-2 s, SPHERIC Test 10 3 min 32 s on numba's default threads (2; 4 min 55 s on one).
+2 s.
 The numbers quoted in the comments were measured with parsph 0.1.0 (commit 0f71495 plus
 the working-tree changes of 2026-12-14) at the settings used here.
 """
 from __future__ import annotations
 
-import math
 import time as wallclock
 from pathlib import Path
 
@@ -26,7 +25,7 @@ import pytest
 
 from parsph.analysis import open_run
 from parsph.config import load_case
-from parsph.kernels import FLUID, WALL
+from parsph.kernels import FLUID
 from parsph.schemes import scheme_label
 from parsph.simulation import Run, build_solver
 
@@ -360,47 +359,3 @@ def test_ops_free_surface_shift_is_tangential(monkeypatch, one_thread):
     assert moved.sum() > 0.3 * len(n)
     assert np.any(moved & (np.abs(n[:, 0]) > 0.9)) and np.any(moved & (np.abs(n[:, 1]) > 0.9))
     assert mag.max() > 0.01 * np.hypot(*inner.T).max()
-
-
-# ------------------------------------------------------------------------------------
-# 5. Everything on, 10^4 steps of SPHERIC Test 10 at dp = 0.004 m
-# ------------------------------------------------------------------------------------
-
-ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
-          'scheme.shifting="ops"']
-
-
-def test_all_schemes_spheric10_ten_thousand_steps():
-    # δR-SPH-VEM+-HPDC-VCS-OPS on the case file as it is (dp = 0.004 m, 5175 fluid +
-    # 2880 wall particles), 10^4 steps (~0.84 s of the roll): no non-finite value, no
-    # particle removed, fluid mass exactly conserved, and every scheme active.
-    case = load_case(RUNS / "spheric10.toml", ALL_ON)
-    assert scheme_label(case) == "δR-SPH-VEM+-HPDC-VCS-OPS"
-    s = build_solver(case)
-    p = s.p
-    fl = p.kind == FLUID
-    n_fluid, n_wall = int(fl.sum()), int((p.kind == WALL).sum())
-    gid_mass = dict(zip(p.gid[fl].tolist(), p.mass[fl].tolist()))
-    mass0 = math.fsum(p.mass[fl])
-    t0 = wallclock.perf_counter()
-    for _ in range(10_000):
-        s.step()
-    seconds = wallclock.perf_counter() - t0
-    p = s.p
-    fl = p.kind == FLUID
-    print(f"\nSPHERIC10 all schemes: 10^4 steps, t = {s.time:.4f} s, {seconds:.0f} s wall "
-          f"({1e4 / seconds:.1f} steps/s)")
-    assert s.step_count == 10_000
-    assert s.n_lost == 0 and not s.lost_log
-    assert int(fl.sum()) == n_fluid and int((p.kind == WALL).sum()) == n_wall
-    for name in ("pos", "vel", "rho", "psi", "p_vcs", "p_vem2"):
-        assert np.all(np.isfinite(getattr(p, name))), name
-    assert math.fsum(p.mass[fl]) == mass0
-    assert dict(zip(p.gid[fl].tolist(), p.mass[fl].tolist())) == gid_mass
-    rho = p.rho[fl]
-    assert rho.min() > s.d.rho_min and rho.max() < s.d.rho_max
-    # the schemes were all doing something
-    assert np.abs(p.psi[fl]).max() > 0
-    assert np.abs(p.p_vem2[fl]).max() > 0 and np.abs(p.p_vcs[fl]).max() > 0
-    assert np.abs(p.shift_ops[fl]).max() > 0 and np.abs(p.acc_vem[fl]).max() > 0
-    assert s.time > 0.5
