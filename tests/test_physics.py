@@ -44,10 +44,11 @@ def hydro(tmp_path_factory):
     rec = {"umax": 0.0, "pmax": np.zeros(2)}
     step = s.step
 
-    def recording_step():               # track max |u| and |momentum| after every step
-        step()
+    def recording_step(*args):          # track max |u| and |momentum| after every step
+        agreed = step(*args)
         rec["umax"] = max(rec["umax"], fluid_max_speed(s.p))
         rec["pmax"] = np.maximum(rec["pmax"], np.abs(fluid_momentum(s.p)))
+        return agreed
 
     s.step = recording_step
     run.run()

@@ -23,13 +23,14 @@ rank = world()[0]
 step = solver.step
 
 
-def faulty_step():
-    step()
+def faulty_step(*args):
+    agreed = step(*args)
     if rank == 1 and solver.step_count == 5:
         if mode == "raise":
             raise RuntimeError("injected failure on rank 1")
         own = np.flatnonzero(solver.domain.owned(solver.p) & (solver.p.kind == FLUID))
         solver.p.rho[own[len(own) // 2]] = np.nan
+    return agreed
 
 
 solver.step = faulty_step
