@@ -20,7 +20,9 @@ ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
 # The ranks of an oversubscribed run spin (yielding) while they wait. At a lower priority
 # that spinning takes no time from the test on the other pytest worker, and the run itself
 # loses little. Measured (2 cores): an 8-rank 2-D dam break beside an in-process run took
-# 46 s, the in-process run 30.3 s (15.6 s alone); niced 35.6-38.1 s and 17.4 s.
+# 46 s, the in-process run 30.3 s (15.6 s alone); niced 35.6-38.1 s and 17.4 s. Over the
+# whole suite on two workers it changed little (1,585 s against 1,571 s): the niced MPI
+# fixtures took longer (the 2-D dam breaks 366 s against 336 s) as the others gained.
 NICE = ["nice", "-n", "10"]
 
 
