@@ -10,10 +10,11 @@ schemes on (e.g. `--set scheme.divergence=vem+ --set scheme.vcs=true`). The kern
 compiled (or loaded from numba's cache) by warm-up steps first. Then every kernel of the
 solver's kernel set, the fluid interaction, the Tait pressure, and the solver pieces that
 run outside the kernels (wall placement, CFL maxima, skin test, sort, halo refresh, the
-step's reductions) are wrapped with a timer for N steps. A piece that calls a timed kernel is shown without
-that kernel's time (exclusive times), so the rows add up to the step; "rest of the step"
-is what no row covers (numpy copies and masks of `Solver.step`). Prints one labelled line
-per row, `name: ms per step, % of step`, largest first, and `full step: ... ms`. On
+step's reductions) are wrapped with a timer for N steps. A piece that calls a timed kernel
+is shown without that kernel's time (exclusive times), so the rows add up to the step;
+"rest of the step" is what no row covers (numpy copies and masks of `Solver.step`). Prints
+one labelled line per row, `name: ms per step, % of step`, largest first, and `full step:
+... ms`. On
 several ranks it prints one column per rank instead (the owned and halo particles, each
 row's ms per step): the piece whose times differ is the one that unbalances the ranks,
 and the faster rank's wait shows in "halo refresh" and "reductions".

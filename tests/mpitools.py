@@ -17,15 +17,6 @@ MPIEXEC = shutil.which("mpiexec") or "mpiexec"   # installed by scripts/setup
 ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
           'scheme.shifting="ops"']
 
-# The ranks of an oversubscribed run spin (yielding) while they wait. At a lower priority
-# that spinning takes no time from the test on the other pytest worker, and the run itself
-# loses little. Measured (2 cores): an 8-rank 2-D dam break beside an in-process run took
-# 46 s, the in-process run 30.3 s (15.6 s alone); niced 35.6-38.1 s and 17.4 s. Over the
-# whole suite on two workers it changed little (1,585 s against 1,571 s): the niced MPI
-# fixtures took longer (the 2-D dam breaks 366 s against 336 s) as the others gained.
-NICE = ["nice", "-n", "10"]
-
-
 def mpi_env():
     env = dict(os.environ)
     env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
@@ -53,9 +44,8 @@ def run_parsph(n, case, out, overrides, command="run"):
     log advances; asserts success and that the run really had n ranks."""
     args = ("run", case, "-o", out) if command == "run" else ("restart", out)
     # progress: the log, and the time series (a run may be told not to print progress)
-    res = run_watched(NICE + parsph_command(n, *args, *sets(overrides)),
-                      log=Path(out) / "log.txt", watch=[Path(out) / "timeseries.h5"],
-                      env=mpi_env())
+    res = run_watched(parsph_command(n, *args, *sets(overrides)), log=Path(out) / "log.txt",
+                      watch=[Path(out) / "timeseries.h5"], env=mpi_env())
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     with h5py.File(out / "final.h5") as f:
         assert int(f.attrs["ranks"]) == n   # catches silent singletons
