@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 NP ?= 2
 ENV := source scripts/env.sh &&
 
-.PHONY: setup demo test bench docs clean
+.PHONY: setup demo test test-long bench docs clean
 
 setup:
 	@bash scripts/setup
@@ -21,8 +21,13 @@ demo: setup
 # neighbouring test would change under it
 test: setup
 	$(ENV) NUMBA_NUM_THREADS=1 $(PY) -m pytest -q --color=no --durations=25 -n 2 --dist loadfile \
-	  -m "not alone" tests
+	  -m "not alone and not long" tests
 	$(ENV) $(PY) -m pytest -q --color=no --durations=5 -m alone tests
+
+# the physics runs that do not fit CI's 30 minutes (tests marked long: the 10^4-step run of
+# every scheme, about 5 min on one core)
+test-long: setup
+	$(ENV) NUMBA_NUM_THREADS=1 $(PY) -m pytest -q --color=no --durations=5 -m long tests
 
 bench: setup
 	$(ENV) NUMBA_NUM_THREADS=1 $(PY) benchmarks/throughput.py

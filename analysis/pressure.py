@@ -7,7 +7,10 @@ experiment (the paper's Fig. 2), with each impact's peak time and value.
 
 Writes FIGDIR/pressure.png and FIGDIR/pressure_peaks.md (a Markdown table: for each run and
 each of the four impacts, the peak time, its offset from the experiment's and whether it is
-within ±0.05 s, and the peak value against the experiment's representative run) and
+within ±0.05 s, and the peak value against the experiment's representative run; for the
+first impact also its distance from the mean of the experiment's 100 repetitions, in their
+standard deviations), FIGDIR/pressure_impulses.md (each impact's pressure impulse over 40
+and 140 ms from its onset, run against experiment) and
 FIGDIR/pressure_ringing.md (the rms and period of the pressure oscillation from 0.05 to
 0.30 s after each impact, run and experiment, the slow sloshing load taken out). With
 --sample-every DT also FIGDIR/pressure_peaks_sampled.md: the peak values the run's record
@@ -25,8 +28,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import (SPHERIC10_IMPACTS, impact_peaks, open_run, read_pressure_csv,
-                             ringing, sample_rows)  # noqa: E402
+from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, SPHERIC10_FIRST_PEAK_SCATTER,
+                             SPHERIC10_IMPACTS, impact_peaks, impulse, open_run,
+                             read_pressure_csv, ringing, sample_rows)  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,13 +44,37 @@ def label_of(ds, out):
 
 
 def peaks_table(rows):
+    mean, sd = SPHERIC10_FIRST_PEAK_SCATTER
     lines = ["| run | impact | t exp [s] | t run [s] | Δt [s] | within ±0.05 s | p exp [kPa] | "
-             "p run [kPa] | p run / p exp |", "|---|---|---|---|---|---|---|---|---|"]
+             "p run [kPa] | p run / p exp | impact 1: (p run - 100-run mean) / sd |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, peaks in rows:
         for k, ((te, pe), (tr, pr)) in enumerate(zip(SPHERIC10_IMPACTS, peaks), 1):
             within = "yes" if abs(tr - te) <= TIME_TOLERANCE else "no"   # nan: "no"
+            sigmas = f"{(pr - mean) / sd:+.1f}" if k == 1 else ""
             lines.append(f"| {name} | {k} | {te:.3f} | {tr:.3f} | {tr - te:+.3f} | {within} | "
-                         f"{pe / 1e3:.2f} | {pr / 1e3:.2f} | {pr / pe:.2f} |")
+                         f"{pe / 1e3:.2f} | {pr / 1e3:.2f} | {pr / pe:.2f} | {sigmas} |")
+    return "\n".join(lines) + "\n"
+
+
+def impulse_table(runs, var, t_exp, p_exp):
+    """Each impact's pressure impulse over IMPULSE_WINDOWS from IMPULSE_LEAD s before the
+    experiment's peak time, run against experiment (the experiment's record keeps the
+    minimum and maximum of each 5 ms window, so its impulse is approximate)."""
+    heads = " | ".join(f"{1e3 * w:.0f} ms: exp [Pa s] | run [Pa s] | run / exp"
+                       for w in IMPULSE_WINDOWS)
+    lines = [f"Pressure impulse from {1e3 * IMPULSE_LEAD:.0f} ms before each impact's "
+             "experimental peak time:", "", f"| run | impact | {heads} |",
+             "|---|---|" + "---|" * (3 * len(IMPULSE_WINDOWS))]
+    for r, ds in runs:
+        t, p = ds.time.values, ds[var].values
+        for k, (te, _) in enumerate(SPHERIC10_IMPACTS, 1):
+            cells = []
+            for w in IMPULSE_WINDOWS:
+                a, b = te - IMPULSE_LEAD, te - IMPULSE_LEAD + w
+                ie, ir = impulse(t_exp, p_exp, a, b), impulse(t, p, a, b)
+                cells.append(f"{ie:.1f} | {ir:.1f} | {ir / ie:.2f}")
+            lines.append(f"| {label_of(ds, r)} | {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -152,6 +180,9 @@ def main(argv=None):
     table = peaks_table(rows)
     (out / "pressure_peaks.md").write_text(table)
     print(table, end="")
+    impulses = impulse_table(runs, var, t_exp, p_exp)
+    (out / "pressure_impulses.md").write_text(impulses)
+    print(impulses, end="")
     rings = ringing_table(runs, var, t_exp, p_exp)
     (out / "pressure_ringing.md").write_text(rings)
     print(rings, end="")
@@ -159,7 +190,7 @@ def main(argv=None):
         sampled = sampled_peaks_table(runs, var, args.sample_every)
         (out / "pressure_peaks_sampled.md").write_text(sampled)
         print(sampled, end="")
-    written = ["pressure.png", "pressure_peaks.md", "pressure_ringing.md"]
+    written = ["pressure.png", "pressure_peaks.md", "pressure_impulses.md", "pressure_ringing.md"]
     written += ["pressure_peaks_sampled.md"] if args.sample_every is not None else []
     print(f"wrote {', '.join(str(out / name) for name in written)}")
     return 0

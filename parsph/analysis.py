@@ -19,7 +19,8 @@ from .io.timeseries import _read_timeseries
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
            "window_stats", "nearest_neighbour_distance", "sample_rows", "ringing",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
-           "INTEGER_VARIABLES"]
+           "INTEGER_VARIABLES", "rotation_about", "impulse", "SPHERIC10_FIRST_PEAK_SCATTER",
+           "IMPULSE_LEAD", "IMPULSE_WINDOWS"]
 
 #: Diagnostics stored as float64 in timeseries.h5 but integer-valued.
 INTEGER_VARIABLES = ("step", "n_fluid", "n_lost")
@@ -168,6 +169,26 @@ def impact_peaks(time, pressure, around, half_window=0.25):
     return out
 
 
+#: Lateral water impact, first peak over the experiment's 100 repetitions (Botia-Vera et al.
+#: 2010): mean and standard deviation [Pa]
+SPHERIC10_FIRST_PEAK_SCATTER = (3710.0, 730.0)
+#: The pressure impulse of an impact is taken from IMPULSE_LEAD s before the experiment's
+#: peak time (where the pressure starts to rise) over each of IMPULSE_WINDOWS s
+IMPULSE_LEAD = 0.015
+IMPULSE_WINDOWS = (0.040, 0.140)
+
+
+def impulse(time, pressure, start, end):
+    """int_start^end p dt [Pa s] of a record, by the trapezoidal rule over its samples in
+    [start, end] (a dry probe's NaN counts as 0 Pa: no liquid, no load)."""
+    time, pressure = np.asarray(time, dtype=float), np.asarray(pressure, dtype=float)
+    m = (time >= start) & (time <= end)
+    t, p = time[m], np.nan_to_num(pressure[m], nan=0.0)
+    if len(t) < 2:
+        return float("nan")
+    return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t)))
+
+
 def sample_rows(time, every, phase=0.0):
     """Indices of the rows a coarser output would have kept: for each time phase + k every
     within the record, the first row at or after it (each row at most once). A 1 ms
@@ -267,6 +288,29 @@ def nearest_neighbour_distance(pos, chunk=256):
         d2[np.arange(len(d2)), np.arange(a, a + len(d2))] = np.inf
         out[a:a + chunk] = np.sqrt(d2.min(axis=1))
     return out
+
+
+def rotation_about(centre, pos, vel, mass, omega, radius, rings=10):
+    """How far a 2-D liquid (x-z positions `pos` [m], velocities `vel` [m/s], masses
+    `mass`) turns with a container of radius `radius` [m] rotating at `omega` [rad/s]
+    (counter-clockwise positive) about `centre`: (L / L_solid, ring radii / radius, ring
+    u_theta / (omega radius)), L = sum m (r x u) and L_solid = sum m omega |r|^2 the
+    angular momentum it would have in solid rotation, and the mean azimuthal velocity of
+    the particles in each of `rings` equal-width rings at their mean radius (the quantities
+    of parsph.analytic.spin_up_angular_momentum and spin_up_velocity)."""
+    d = np.asarray(pos, dtype=float) - np.asarray(centre, dtype=float)
+    vel = np.asarray(vel, dtype=float)
+    mass = np.asarray(mass, dtype=float)
+    r = np.hypot(d[:, 0], d[:, 1])
+    moment = d[:, 0] * vel[:, 1] - d[:, 1] * vel[:, 0]
+    ratio = float(np.sum(mass * moment) / (omega * np.sum(mass * r * r)))
+    ring = np.minimum((r / radius * rings).astype(int), rings - 1)
+    count = np.bincount(ring, minlength=rings)
+    filled = count > 0
+    mean_r = np.bincount(ring, weights=r, minlength=rings)[filled] / count[filled]
+    u_theta = np.bincount(ring, weights=moment / np.maximum(r, 1e-300),
+                          minlength=rings)[filled] / count[filled]
+    return ratio, mean_r / radius, u_theta / (omega * radius)
 
 
 def checkpoint_diagnostics(out_dir) -> xr.Dataset:

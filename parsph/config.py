@@ -88,6 +88,11 @@ class PhysicsSection:
                      "(0 = inviscid).", minimum=0.0)
     alpha: float = _key(0.0, "-", "Monaghan artificial-viscosity coefficient (0 = off).",
                         minimum=0.0)
+    no_slip: bool = _key(False, "-", "No-slip walls for the laminar viscous term (needs nu > "
+                         "0): a wall particle enters it with the fluid's velocity mirrored "
+                         "through the wall, 2 u_wall - (kernel average of the fluid around "
+                         "it) (Adami et al. 2012, docs/theory.md §9.5); false = with its own "
+                         "velocity u_wall.")
 
 
 @dataclass(frozen=True)
@@ -489,6 +494,9 @@ def _resolve_dimension(case: Case, raw: dict) -> Case:
                             f"got lo = {list(ob.lo)}, hi = {list(ob.hi)}")
     if case.fluid.initial_velocity == "box_mode" and tk.shape != "box":
         raise CaseError("fluid.initial_velocity: 'box_mode' needs tank.shape = 'box'")
+    if ph.no_slip and ph.nu == 0.0:
+        raise CaseError("physics.no_slip: no-slip walls act through the laminar viscous "
+                        "term; set physics.nu > 0 (water: 1e-6 m^2/s)")
     return dataclasses.replace(case, physics=ph, motion=m, tank=tk)
 
 

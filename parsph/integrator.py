@@ -74,9 +74,10 @@ class Solver:
         self.divergence = sch.divergence
         self.vcs = "VCS" in on
         self.ops = "OPS" in on
+        self.no_slip = case.physics.no_slip
         self.interaction = self.k.fluid_interaction(InteractionTerms(
             hpdc=self.hpdc, ops_dt=self.ops, artificial_viscosity=case.physics.alpha > 0.0,
-            laminar_viscosity=case.physics.nu > 0.0))
+            laminar_viscosity=case.physics.nu > 0.0, no_slip=self.no_slip))
         diagonal = sch.vem_plus_diagonal
         if diagonal == "auto":
             diagonal = "none" if sch.vem_plus_solver == "cg" else "wc"
@@ -268,7 +269,10 @@ class Solver:
         rates of change of the owned particles)."""
         p = self.p
         self.wall_pressure(p.rho, p.press)
-        self.domain.refresh(p, "press", "rho")
+        if self.no_slip:
+            self.domain.refresh(p, "press", "rho", "wall_vel_visc")
+        else:
+            self.domain.refresh(p, "press", "rho")
         self.interaction(p.view(), self.cells(), self.kc, p.rates())
 
     def stage_interaction(self):
@@ -278,10 +282,12 @@ class Solver:
 
     def wall_pressure(self, rho, press):
         """Tait pressure of the fluid and the dummy-wall pressure and density of the walls
-        (kernels.fluid), written into rho and press (arrays laid out like the particles)."""
+        (kernels.fluid), written into rho and press (arrays laid out like the particles);
+        with no-slip walls also their velocity in the viscous term, p.wall_vel_visc."""
         p, ph = self.p, self.case.physics
         tait_pressure(rho, ph.rho0, self.d.B, ph.gamma, press)
-        self.k.dummy_wall_pressure(p.view(rho=rho, press=press), self.cells(), self.kc)
+        self.k.dummy_wall_pressure(p.view(rho=rho, press=press), self.cells(), self.kc,
+                                   self.no_slip)
 
     def local_dt_maxima(self):
         """[max |a|, max |u|, max viscdt] over the owned fluid, the inputs of the CFL time

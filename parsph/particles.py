@@ -35,6 +35,7 @@ WORK_FIELDS = {
     "press": (np.float64, ()),
     "normal": (np.float64, ("D",)),   # walls: rotated normal_ref; fluid: -grad C / |grad C|
     "wall_acc": (np.float64, ("D",)),
+    "wall_vel_visc": (np.float64, ("D",)),   # walls: velocity in the viscous term (no-slip)
     "cat": (np.int8, ()),
     "cat_tmp": (np.int8, ()),
     "corr": (np.float64, ("DD",)),   # L = M^-1, row-major

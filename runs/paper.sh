@@ -3,7 +3,7 @@
 # interrupted run continues where it stopped when this script is started again (a finished
 # run is skipped). Results go to out/paper/<name>/.
 #
-#   bash runs/paper.sh [spheric|soundspeed|circular12|vemcg|circular50|three_d|all|RUN ...]
+#   bash runs/paper.sh [spheric|soundspeed|circular12|vemcg|circular50|three_d|fidelity|all|RUN ...]
 #                                                                          (NP=2 default)
 #
 # RUN is one run's name (spheric10-dR, spheric10-all, spheric10-dR-c30, spheric10-dR-c40,
@@ -14,8 +14,14 @@
 # circ50-ops-vcs, the 3-D runs dambreak3d (SPHERIC Test 2, 6 s) and spheric10_3d (SPHERIC
 # Test 10 in 3-D to the first impact, 2.5 s) with spheric10-dR-dp8-2d (its 2-D section at
 # the same dp, 2 min), each under an hour on 2 ranks here, and
-# spheric10-all-dp2, the resolution study, which `all` leaves out), so
-# two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
+# spheric10-all-dp2, the resolution study, which `all` leaves out; the fidelity runs of
+# issue 17 (group fidelity, also left out of `all`): the dissipation sweep to the first
+# impact and its ringing, 2.75 s: δR-SPH as it is (spheric10-dR-first), with artificial
+# viscosity 0.005, 0.01, 0.02 (spheric10-dR-a005, -a01, -a02), with the Riemann limiter
+# beta0 = 0 and 5 (spheric10-dR-b0, -b5; default 15) and with water's viscosity and
+# no-slip walls (spheric10-dR-nu-first); the 8.35 s runs with water's viscosity
+# (spheric10-dR-nu) and at dp = 2 mm (spheric10-dR-dp2); the 50 s circular tank at dp =
+# 2.5 mm (circ50-dR-dp25, circ50-vcs-dp25)), so two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #
 # SPHERIC Test 10 (docs/benchmarks.md §1): dp = 4 mm, 8.35 s, δR-SPH and all schemes on
@@ -58,6 +64,8 @@ launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finish
   fi
 }
 
+# water's viscosity, laminar term, and no-slip walls (docs/theory.md §4.4, §9.5)
+WATER=(--set physics.nu=1e-6 --set physics.no_slip=true)
 SPHERIC=(runs/spheric10.toml --set time.t_end=8.35 --set output.timeseries_every=0.001)
 CIRC12=(runs/circular_tank.toml --set particles.dp=0.005 --set time.t_end=12
         --set output.fields_every=0.1)
@@ -83,6 +91,17 @@ run_one() {   # run_one NAME: the case and switches of one named run
     circ50-vcs)      launch "$1" "${CIRC50[@]}" --set scheme.vcs=true ;;
     circ50-ops)      launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' ;;
     circ50-ops-vcs)  launch "$1" "${CIRC50[@]}" --set 'scheme.shifting="ops"' --set scheme.vcs=true ;;
+    spheric10-dR-dp2) launch "$1" "${SPHERIC[@]}" --set particles.dp=0.002 ;;
+    spheric10-dR-nu) launch "$1" "${SPHERIC[@]}" "${WATER[@]}" ;;
+    spheric10-dR-first) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 ;;
+    spheric10-dR-nu-first) launch "$1" "${SPHERIC[@]}" "${WATER[@]}" --set time.t_end=2.75 ;;
+    spheric10-dR-a005) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set physics.alpha=0.005 ;;
+    spheric10-dR-a01) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set physics.alpha=0.01 ;;
+    spheric10-dR-a02) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set physics.alpha=0.02 ;;
+    spheric10-dR-b0) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set scheme.beta0=0 ;;
+    spheric10-dR-b5) launch "$1" "${SPHERIC[@]}" --set time.t_end=2.75 --set scheme.beta0=5 ;;
+    circ50-dR-dp25)  launch "$1" "${CIRC50[@]}" --set particles.dp=0.0025 ;;
+    circ50-vcs-dp25) launch "$1" "${CIRC50[@]}" --set particles.dp=0.0025 --set scheme.vcs=true ;;
     dambreak3d)      launch "$1" runs/dambreak3d.toml ;;
     spheric10_3d)    launch "$1" runs/spheric10_3d.toml ;;
     # the 2-D section of spheric10_3d: the same dp, h, lattice and fill, in 2-D
@@ -99,6 +118,9 @@ GROUP_vemcg=(circ12-vem+cg-hpdc circ12-vem+cg-hpdc-nocap circ12-vem+cg2-hpdc
              circ12-vem+cg2-hpdc-nocap spheric10-all-cg)
 GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
 GROUP_three_d=(dambreak3d spheric10_3d spheric10-dR-dp8-2d)
+GROUP_fidelity=(spheric10-dR-first spheric10-dR-a005 spheric10-dR-a01 spheric10-dR-a02
+                spheric10-dR-b0 spheric10-dR-b5 spheric10-dR-nu-first spheric10-dR-nu
+                spheric10-dR-dp2 circ50-dR-dp25 circ50-vcs-dp25)
 
 [ $# -gt 0 ] || set -- all
 for arg in "$@"; do
@@ -109,6 +131,7 @@ for arg in "$@"; do
     vemcg) names=("${GROUP_vemcg[@]}") ;;
     circular50) names=("${GROUP_circular50[@]}") ;;
     three_d) names=("${GROUP_three_d[@]}") ;;
+    fidelity) names=("${GROUP_fidelity[@]}") ;;
     all) names=("${GROUP_spheric[@]}" "${GROUP_soundspeed[@]}" "${GROUP_circular12[@]}"
                 "${GROUP_vemcg[@]}" "${GROUP_circular50[@]}" "${GROUP_three_d[@]}") ;;
     -h|--help) sed -n '2,/^[^#]/p' "$0" | grep '^#'; exit 0 ;;

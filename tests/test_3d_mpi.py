@@ -14,7 +14,9 @@ WAVE3D = RUNS / "box_standing_wave.toml"
 # Rank-count invariance and exact restart of a moving 3-D tank, every scheme on
 # ------------------------------------------------------------------------------------
 
-MOVING_3D = ALL_ON + ["fluid.initial_velocity=\"rest\"", "motion.pivot=[0.5, 0.25, 0.0]",
+# with the viscosity of water and no-slip walls: their wall velocities in the halo refresh
+MOVING_3D = ALL_ON + ["physics.nu=1e-6", "physics.no_slip=true",
+                      "fluid.initial_velocity=\"rest\"", "motion.pivot=[0.5, 0.25, 0.0]",
                       "motion.rotation_x.amplitude=4.0", "motion.rotation_x.period=0.5",
                       "motion.roll.amplitude=3.0", "motion.roll.period=0.7",
                       "motion.translation_y.amplitude=0.01", "motion.translation_y.period=0.3",

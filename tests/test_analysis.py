@@ -10,8 +10,9 @@ import xarray as xr
 from faults import run_watched
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
-                             nearest_neighbour_distance, open_checkpoints, open_run,
-                             read_pressure_csv, ringing, sample_rows, window_stats)
+                             impulse, nearest_neighbour_distance, open_checkpoints, open_run,
+                             read_pressure_csv, ringing, rotation_about, sample_rows,
+                             window_stats)
 from parsph.config import load_case
 from parsph.simulation import Run
 
@@ -68,6 +69,37 @@ def test_ringing_of_a_known_oscillation():
     rms_quiet, _ = ringing(t, 2000.0 * np.sin(2 * np.pi * t / 1.6), 0.0, 0.3)
     assert rms_quiet < 0.02 * rms                  # the slow load is not counted as ringing
     assert np.isnan(ringing(t, p, 0.5, 0.6)[0])    # nothing in the window
+
+
+def test_impulse_of_a_known_pulse():
+    # a half-sine pulse of 4 kPa over 20 ms: 4000 * 0.02 * 2 / pi = 50.93 Pa s (trapezoids
+    # of 0.1 ms: a relative error of about (pi dt / T)^2 / 12 = 2e-5); a dry
+    # (NaN) stretch outside it adds nothing
+    t = np.arange(0.0, 0.1, 1e-4)
+    p = np.where((t >= 0.03) & (t <= 0.05), 4000.0 * np.sin(np.pi * (t - 0.03) / 0.02), 0.0)
+    p[t > 0.08] = np.nan
+    assert impulse(t, p, 0.0, 0.1) == pytest.approx(4000.0 * 0.02 * 2 / np.pi, rel=1e-4)
+    assert impulse(t, p, 0.0, 0.04) == pytest.approx(4000.0 * 0.02 / np.pi, rel=1e-4)
+    assert np.isnan(impulse(t, p, 0.2, 0.3))
+
+
+def test_rotation_about_of_solid_and_still_liquids():
+    # a disc of particles in solid rotation at 2 rad/s about (0.1, 0.2): L / L_solid = 1 and
+    # u_theta = omega r in every ring; at rest 0; and a liquid turning at half the rate: 0.5
+    rng = np.random.default_rng(3)
+    r = 0.05 * np.sqrt(rng.uniform(0.0, 1.0, 4000))
+    phi = rng.uniform(0.0, 2 * np.pi, 4000)
+    d = np.c_[r * np.cos(phi), r * np.sin(phi)]
+    pos = d + [0.1, 0.2]
+    turning = 2.0 * np.c_[-d[:, 1], d[:, 0]]
+    mass = rng.uniform(0.5, 1.5, 4000)
+    ratio, x, u = rotation_about((0.1, 0.2), pos, turning, mass, 2.0, 0.05)
+    assert ratio == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(u, x, rtol=1e-12)
+    assert np.all((x > 0.0) & (x < 1.0)) and len(x) == 10
+    assert rotation_about((0.1, 0.2), pos, 0.0 * turning, mass, 2.0, 0.05)[0] == 0.0
+    assert rotation_about((0.1, 0.2), pos, 0.5 * turning, mass, 2.0, 0.05)[0] == \
+        pytest.approx(0.5, rel=1e-12)
 
 
 def test_drift_of_known_series():
@@ -171,8 +203,8 @@ def analysis_script(script, *args):
 
 def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     for script, outputs, options in (
-            ("pressure.py", ["pressure.png", "pressure_peaks.md", "pressure_ringing.md",
-                             "pressure_peaks_sampled.md"],
+            ("pressure.py", ["pressure.png", "pressure_peaks.md", "pressure_impulses.md",
+                             "pressure_ringing.md", "pressure_peaks_sampled.md"],
              ["--sample-every", "0.01"]),
             ("drift.py", ["drift.png", "drift.md", "drift_windows.md"], [])):
         res = analysis_script(script, short_run, "-o", tmp_path, *options)

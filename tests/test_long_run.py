@@ -1,13 +1,14 @@
 """Robustness: every scheme on (δR-SPH-VEM+-HPDC-VCS-OPS) for 10^4 steps of SPHERIC Test
 10 at its own dp = 0.004 m (about 0.84 s of the roll). Measured on the 2-core development
-machine: 3 min 32 s on numba's default threads (2), 4 min 55 s on one. A file of its own,
-so that `make test` starts it early on one of its two workers.
+machine: 3 min 32 s on numba's default threads (2), 4 min 55 s on one: marked long, so
+`make test-long` runs it and `make test` (CI, 30 minutes for everything) does not.
 """
 import math
 import time as wallclock
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from parsph.config import load_case
 from parsph.kernels import FLUID, WALL
@@ -20,6 +21,7 @@ ALL_ON = ['scheme.divergence="vem+"', "scheme.hpdc=true", "scheme.vcs=true",
           'scheme.shifting="ops"']
 
 
+@pytest.mark.long
 def test_all_schemes_spheric10_ten_thousand_steps():
     # δR-SPH-VEM+-HPDC-VCS-OPS on the case file as it is (dp = 0.004 m, 5175 fluid +
     # 2880 wall particles), 10^4 steps (~0.84 s of the roll): no non-finite value, no

@@ -11,13 +11,16 @@ from faults import run_watched
 from mpitools import (ALL_ON, MPIEXEC, ROOT, RUNS, assert_identical, assert_timeseries_match,
                       mpi_env, run_parsph)
 
+VISCOUS = ["physics.nu=1e-6", "physics.no_slip=true"]
+
 
 @pytest.fixture(scope="module")
 def spheric_runs(tmp_path_factory):
-    """SPHERIC Test 10 (dp = 4 mm, 8055 particles), all schemes on, 200 steps, on 1-4
-    ranks."""
+    """SPHERIC Test 10 (dp = 4 mm, 8055 particles), all schemes on, with the viscosity of
+    water and no-slip walls (whose wall velocities travel in the halo refresh), 200 steps,
+    on 1-4 ranks."""
     base = tmp_path_factory.mktemp("spheric")
-    ov = ALL_ON + ["time.max_steps=200", "output.timeseries_every=0.002",
+    ov = ALL_ON + VISCOUS + ["time.max_steps=200", "output.timeseries_every=0.002",
                    "output.fields_every=0"]
     return {n: run_parsph(n, RUNS / "spheric10.toml", base / f"n{n}", ov) for n in (1, 2, 3, 4)}
 

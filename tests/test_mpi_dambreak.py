@@ -15,8 +15,8 @@ from parsph.io.checkpoint import list_checkpoints
 from parsph.io.state import read_state
 
 DAMBREAK_RANKS = (1, 2, 3, 4, 5, 8)
-DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.25", "output.timeseries_every=0.01",
-                     "output.fields_every=0.1", "checkpoint.every_sim_time=0.1"]
+DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.2", "output.timeseries_every=0.01",
+                     "output.fields_every=0.1", "checkpoint.every_sim_time=0.05"]
 
 
 @pytest.fixture(scope="module")
@@ -53,13 +53,13 @@ def test_rcb_boxes_touch_at_edges_and_corners(dambreak_runs):
 
 @pytest.mark.parametrize("n", [5, 8])
 def test_restart_from_three_ranks_on_more(dambreak_runs, tmp_path, n):
-    """The 3-rank run's checkpoint at t = 0.2 s, continued on 5 and on 8 ranks, ends in the
+    """The 3-rank run's checkpoint at t = 0.15 s, continued on 5 and on 8 ranks, ends in the
     state and time series of the run on one rank in one go."""
     out = tmp_path / "out"
     shutil.copytree(dambreak_runs[3], out)
-    for _, ckpt in list_checkpoints(out):     # the one after t ~ 0.2 s: at the end, 0.25 s
+    for _, ckpt in list_checkpoints(out):     # the one after t ~ 0.15 s: at the end, 0.2 s
         with h5py.File(ckpt) as f:
-            later = float(f.attrs["time"]) > 0.22
+            later = float(f.attrs["time"]) > 0.17
             assert int(f.attrs["ranks"]) == 3
         if later:
             os.unlink(ckpt)

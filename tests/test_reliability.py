@@ -30,6 +30,9 @@ DEMO = RUNS / "demo.toml"
 QUIET = ["output.progress_every=1e9"]
 FULL_DISK = ["checkpoint.every_sim_time=0.02", "checkpoint.keep=50",
              "output.fields_every=0.0"]
+# the end of the runs that are interrupted and continued, and of their reference: three
+# checkpoint intervals (a full disk strikes at the second checkpoint or earlier)
+T_END = "0.06"
 
 
 def command(n, *args):
@@ -72,7 +75,7 @@ def small_disk(tmp_path):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """reference(extra): runs/demo.toml with the overrides `extra` to t = 0.1 s in one go
+    """reference(extra): runs/demo.toml with the overrides `extra` to T_END in one go
     on one rank, with the full-disk tests' checkpoint schedule: what every interrupted and
     continued run below must equal (made once per `extra`)."""
     made = {}
@@ -82,7 +85,7 @@ def reference(tmp_path_factory):
         if key not in made:
             base = tmp_path_factory.mktemp("reference")
             out = base / "out"
-            code, job = run_to_end(1, base, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+            code, job = run_to_end(1, base, out, "run", DEMO, "-o", out, "--t-end", T_END,
                                    *sets(QUIET + FULL_DISK + list(extra)))
             assert code == 0, job.stderr()
             made[key] = out
@@ -115,7 +118,7 @@ FULL_DISK_CASES = {
 def test_a_full_disk_stops_every_rank_cleanly(what, n, small_disk, tmp_path, reference):
     extra, leave, victim = FULL_DISK_CASES[what]
     out = small_disk / "out"
-    job = launch(n, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+    job = launch(n, tmp_path, out, "run", DEMO, "-o", out, "--t-end", T_END,
                  *sets(QUIET + FULL_DISK + extra))
     try:
         job.wait_for_log("checkpoint ")       # the first checkpoint is in place
@@ -280,7 +283,7 @@ def test_a_collapsed_time_step_is_a_physics_stop(tmp_path):
 def stopped_run(tmp_path):
     """The reference case stopped at step 250 (checkpoints at steps 128 and 250)."""
     out = tmp_path / "out"
-    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "0.1",
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", T_END,
                            *sets(QUIET + FULL_DISK + ["time.max_steps=250"]))
     assert code == 0, job.stderr()
     return out

@@ -51,7 +51,7 @@ def neighbour_sums(P, volume, nb, kc, i, own, sums, accept, terms, dim):
     viscous forces, sum_j V_j F u_ij.r_ij, the density-diffusion sum, max_j of the
     time-step rate and the OPS time scale. `own` = (x, y, z, u, v, w, rho, p, psi, tic,
     1/(p + B)) of i; `terms` the InteractionTerms as constants of the compiled code."""
-    hpdc, want_ops_dt, artificial_viscosity, laminar_viscosity = terms
+    hpdc, want_ops_dt, artificial_viscosity, laminar_viscosity, no_slip = terms
     xi, yi, zi, uxi, uyi, uzi, rhoi, pi_, psii, tic, inv_pb = own
     sx, sy, sz, vx, vy, vz, sdiv, sddt, vdt, dti = sums
     pos = P.pos
@@ -119,6 +119,11 @@ def neighbour_sums(P, volume, nb, kc, i, own, sums, accept, terms, dim):
             vz += cv * dz
         if laminar_viscosity:
             cv = 4.0 * kc.nu * mass[j] * fr * r2 / (rhoi + rhoj) * inv_r2e
+            if no_slip and not fluid_pairs:
+                uxw, uyw, uzw = load(P.wall_vel_visc, j, dim)
+                dvx = uxi - uxw
+                dvy = uyi - uyw
+                dvz = uzi - uzw
             vx += cv * dvx
             vy += cv * dvy
             vz += cv * dvz
@@ -141,7 +146,7 @@ def has_fluid_neighbour(nb_start, nb_index, kind, rows):
 @functools.cache
 def build(dim):
     @numba.njit(parallel=True, cache=True)
-    def dummy_wall_pressure(P, nb, kc):
+    def dummy_wall_pressure(P, nb, kc, no_slip):
         """Pressure and density of every wall particle b, from its fluid neighbours f
         (Adami et al. 2012, docs/theory.md §9.1):
 
@@ -149,15 +154,23 @@ def build(dim):
             rho_b = rho0 (p_b/B + 1)^(1/gamma)
 
         a_b (P.wall_acc) is the wall's acceleration; zeros reproduce DualSPHysics+, which
-        uses g alone. Writes P.press[b] and P.rho[b] of the walls nb.wet_wall and
+        uses g alone. With `no_slip` also the wall's velocity in the laminar viscous term
+        (Adami et al. 2012, eq. 22-23, docs/theory.md §9.5), the fluid's mirrored through
+        the wall:
+
+            wall_vel_visc_b = 2 u_b - sum_f u_f W_bf / sum_f W_bf     (u_b if no f)  [m/s]
+
+        Writes P.press[b], P.rho[b] (and P.wall_vel_visc[b]) of the walls nb.wet_wall and
         nb.dry_wall only; a dry wall (no fluid in its list) has no fluid within 2h until
         the next sort, so p_b = 0 without a look at its neighbours.
         """
         pos = P.pos
+        vel = P.vel
         rho = P.rho
         press = P.press
         kind = P.kind
         wall_acc = P.wall_acc
+        wall_vel_visc = P.wall_vel_visc
         nb_start = nb.start
         nb_index = nb.index
         dry = nb.dry_wall
@@ -165,6 +178,9 @@ def build(dim):
             b = dry[row]
             press[b] = 0.0
             rho[b] = kc.rho0 * (0.0 / kc.B + 1.0) ** kc.inv_gamma
+            if no_slip:
+                ubx, uby, ubz = load(vel, b, dim)
+                store(wall_vel_visc, b, ubx, uby, ubz, dim)
         walls = nb.wet_wall
         for row in prange(walls.shape[0]):
             b = walls[row]
@@ -175,6 +191,9 @@ def build(dim):
             gbz = kc.gz - az
             sw = 0.0
             sp = 0.0
+            sux = 0.0
+            suy = 0.0
+            suz = 0.0
             for k in range(nb_start[b], nb_start[b + 1]):
                 f = nb_index[k]
                 if kind[f] != FLUID:
@@ -185,9 +204,21 @@ def build(dim):
                 w = wendland_w(math.sqrt(r2), kc.inv_h, kc.w_a)
                 sp += (press[f] + rho[f] * dot(gbx, gby, gbz, dx, dy, dz, dim)) * w
                 sw += w
+                if no_slip:
+                    ux, uy, uz = load(vel, f, dim)
+                    sux += ux * w
+                    suy += uy * w
+                    suz += uz * w
             pb = sp / sw if sw > 0.0 else 0.0
             press[b] = pb
             rho[b] = kc.rho0 * (pb / kc.B + 1.0) ** kc.inv_gamma
+            if no_slip:
+                ubx, uby, ubz = load(vel, b, dim)
+                if sw > 0.0:
+                    store(wall_vel_visc, b, 2.0 * ubx - sux / sw, 2.0 * uby - suy / sw,
+                          2.0 * ubz - suz / sw, dim)
+                else:
+                    store(wall_vel_visc, b, ubx, uby, ubz, dim)
 
     @numba.njit(parallel=True, cache=True)
     def wall_load(P, nb, kc, pivot, force, moment):
@@ -305,7 +336,8 @@ def interaction(dim, terms):
             a_i += -sum_j (psi_j - psi_i) V_j grad W,
             dpsi_i/dt = c0^2 sum_j V_j u_ij.grad W - (pi c0/(2h)) psi_i, psi = 0 on walls.
         Artificial viscosity (Monaghan 1992) with coefficient alpha, laminar viscosity
-        (Morris et al. 1997 form) with kinematic viscosity nu, when compiled in.
+        (Morris et al. 1997 form) with kinematic viscosity nu, when compiled in; with
+        no_slip, a wall j enters the laminar term with P.wall_vel_visc in place of u_j.
         Also returns viscdt_i = max_j max(0, u_ij.r_ij/(r^2+eta^2)) for the time step and,
         when compiled in, the OPS time scale
         ops_dt_i = min(1, min_j 1/|u_ij.r_ij/(r^2+eta^2)|, h/|u_i|) (§4.4).

@@ -68,6 +68,8 @@ Particles = namedtuple("Particles", [
     "normal",    # (n, D) walls: into the liquid; fluid: -grad C / |grad C|
     "wall_acc",  # (n, D) acceleration of the wall particles [m/s^2]
     "corr",      # (n, D*D) the correction matrix L = M^-1, row-major [-]
+    "wall_vel_visc",  # (n, D) walls: their velocity in the laminar viscous term, the
+                      # no-slip 2 u_w - (fluid average) when physics.no_slip [m/s]
 ])
 
 Neighbours = namedtuple("Neighbours", [
@@ -85,6 +87,7 @@ InteractionTerms = namedtuple("InteractionTerms", [
     "ops_dt",                # the OPS time scale
     "artificial_viscosity",  # Monaghan's term (physics.alpha > 0)
     "laminar_viscosity",     # Morris's term (physics.nu > 0)
+    "no_slip",               # wall pairs of that term take P.wall_vel_visc (physics.no_slip)
 ])
 
 Rates = namedtuple("Rates", [
