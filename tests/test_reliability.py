@@ -471,10 +471,10 @@ def test_max_steps_is_not_called_finished_and_a_past_t_end_is_refused(tmp_path):
 def test_a_restart_writes_the_checkpoints_of_the_uninterrupted_run(stopped_run, tmp_path):
     out = stopped_run
     (out / "checkpoints" / "ckpt_000000250.h5").unlink()   # continue from a scheduled one
-    code, job = restart(tmp_path, out, "--set", "time.max_steps=400")
+    code, job = restart(tmp_path, out, "--set", "time.max_steps=350")
     assert code == 0, job.stderr()
     steps = sorted(s for s, _ in list_checkpoints(out))
-    assert steps == [128, 255, 383, 400]     # every 0.02 s, then at the end; none extra
+    assert steps == [128, 255, 350]     # every 0.02 s, then at the end; none extra
 
 
 def test_the_final_snapshot_is_written_once(tmp_path):

@@ -509,7 +509,7 @@ def test_vem_clip_in_corrector_update():
         lost = np.zeros(n, np.int8)
         zeros = np.zeros(n)
         P = Particles(pos, vel, rho, zeros, zeros, psi, kind.copy(), kind, pos, pos,
-                      np.zeros((n, 4)))
+                      np.zeros((n, 4)), np.zeros((n, 2)))
         rates = Rates(acc, zeros, zeros, zeros, zeros)
         corrector_update(P, np.arange(n), StepStart(pos_n, vel_n, rho_n, psi_n), rates,
                          acc_vem, cap, np.zeros((n, 2)), kc, dt, np.array([-10.0, -10.0]),
