@@ -24,8 +24,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from parsph.analysis import rotation_about  # noqa: E402
-from parsph.analytic import spin_up_angular_momentum, spin_up_velocity  # noqa: E402
+from parsph.analysis import spin_up_against_analytic  # noqa: E402
 from parsph.config import load_case  # noqa: E402
 from parsph.io.state import read_state  # noqa: E402
 from parsph.kernels import FLUID  # noqa: E402
@@ -42,17 +41,13 @@ def run(dp, no_slip, t_end, out):
         cmd += ["--set", s]
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     case = load_case(CASE, settings)
-    arrays, attrs = read_state(out / "final.h5", fields=["kind", "pos", "vel", "mass"])
-    fluid = arrays["kind"] == FLUID
-    tank, nu = case.tank, case.physics.nu
-    ratio, x, u = rotation_about(tank.centre, arrays["pos"][fluid], arrays["vel"][fluid],
-                                 arrays["mass"][fluid], OMEGA, tank.radius)
+    a, attrs = read_state(out / "final.h5", fields=["kind", "pos", "vel", "mass"])
     t = float(attrs["time"])
-    exact = spin_up_velocity(x * tank.radius, t, nu, tank.radius)
-    worst = int(np.argmax(np.abs(u - exact)))
-    return (tank.radius / dp, int(fluid.sum()), t, ratio,
-            spin_up_angular_momentum(t, nu, tank.radius), float(abs(u - exact)[worst]),
-            float(x[worst]))
+    ratio, x, u, ratio_exact, u_exact = spin_up_against_analytic(
+        case, a["kind"], a["pos"], a["vel"], a["mass"], t, OMEGA)
+    worst = int(np.argmax(np.abs(u - u_exact)))
+    return (case.tank.radius / dp, int((a["kind"] == FLUID).sum()), t, ratio, ratio_exact,
+            float(abs(u - u_exact)[worst]), float(x[worst]))
 
 
 def main(argv=None):

@@ -11,16 +11,18 @@ import h5py
 from xarray.backends import BackendArray
 from xarray.core import indexing
 
+from .analytic import spin_up_angular_momentum, spin_up_velocity
 from .io.checkpoint import checkpoint_header, list_checkpoints
 from .io.fields import FIELDS_DIR, read_index
 from .io.state import StateFileError
+from .kernels import FLUID
 from .io.timeseries import _read_timeseries
 
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",
            "window_stats", "nearest_neighbour_distance", "sample_rows", "ringing",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
            "INTEGER_VARIABLES", "rotation_about", "impulse", "SPHERIC10_FIRST_PEAK_SCATTER",
-           "IMPULSE_LEAD", "IMPULSE_WINDOWS"]
+           "IMPULSE_LEAD", "IMPULSE_WINDOWS", "spin_up_against_analytic"]
 
 #: Diagnostics stored as float64 in timeseries.h5 but integer-valued.
 INTEGER_VARIABLES = ("step", "n_fluid", "n_lost")
@@ -311,6 +313,19 @@ def rotation_about(centre, pos, vel, mass, omega, radius, rings=10):
     u_theta = np.bincount(ring, weights=moment / np.maximum(r, 1e-300),
                           minlength=rings)[filled] / count[filled]
     return ratio, mean_r / radius, u_theta / (omega * radius)
+
+
+def spin_up_against_analytic(case, kind, pos, vel, mass, time, omega):
+    """A spin-up state (the particles' kind, x-z pos, vel and mass at `time` [s] of a full
+    circular-tank `case` turning at `omega` [rad/s]) beside its analytic solution:
+    (L / L_solid, ring radii / R, ring u_theta / (omega R)) of rotation_about and the
+    analytic L / L_solid and ring u_theta / (omega R) (parsph.analytic)."""
+    fluid = np.asarray(kind) == FLUID
+    tank, nu = case.tank, case.physics.nu
+    ratio, x, u = rotation_about(tank.centre, pos[fluid], vel[fluid], mass[fluid], omega,
+                                 tank.radius)
+    return (ratio, x, u, spin_up_angular_momentum(time, nu, tank.radius),
+            spin_up_velocity(x * tank.radius, time, nu, tank.radius))
 
 
 def checkpoint_diagnostics(out_dir) -> xr.Dataset:

@@ -37,7 +37,7 @@ def bessel_j(order, x):
     tau = np.linspace(0.0, math.pi, 401)
     x = np.asarray(x, dtype=np.float64)
     f = np.cos(order * tau - x[..., None] * np.sin(tau))
-    return (f[..., 1:-1].sum(axis=-1) + 0.5 * (f[..., 0] + f[..., -1])) * (math.pi / 400) / math.pi
+    return (f[..., 1:-1].sum(axis=-1) + 0.5 * (f[..., 0] + f[..., -1])) / 400
 
 
 def j1_zeros(count=J1_ZERO_COUNT):

@@ -7,10 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parsph.analysis import rotation_about
-from parsph.analytic import spin_up_angular_momentum, spin_up_velocity
+from parsph.analysis import spin_up_against_analytic
 from parsph.config import load_case
-from parsph.kernels import FLUID
 from parsph.simulation import build_solver
 
 SPINUP = Path(__file__).resolve().parents[1] / "runs" / "spinup.toml"
@@ -19,7 +17,7 @@ OMEGA = 1.0      # rad/s, the table's rate
 
 
 def spin_up(dp, no_slip):
-    """(L / L_solid, ring radii / R, ring u_theta / (Omega R), t) of runs/spinup.toml at
+    """(L / L_solid, ring radii / R, ring u_theta / (Omega R)) of runs/spinup.toml at
     spacing dp after T_END, and the analytic (L / L_solid, ring u_theta / (Omega R))."""
     case = load_case(SPINUP, [f"particles.dp={dp}", f"physics.no_slip={str(no_slip).lower()}",
                               f"time.t_end={T_END}"])
@@ -27,13 +25,7 @@ def spin_up(dp, no_slip):
     while s.time < T_END:
         s.step()
     p = s.p
-    fluid = p.kind == FLUID
-    tank = case.tank
-    ratio, x, u = rotation_about(tank.centre, p.pos[fluid], p.vel[fluid], p.mass[fluid],
-                                 OMEGA, tank.radius)
-    nu = case.physics.nu
-    return (ratio, x, u, spin_up_angular_momentum(s.time, nu, tank.radius),
-            spin_up_velocity(x * tank.radius, s.time, nu, tank.radius))
+    return spin_up_against_analytic(case, p.kind, p.pos, p.vel, p.mass, s.time, OMEGA)
 
 
 @pytest.fixture(scope="module")
