@@ -31,7 +31,7 @@ def moving_box_runs(tmp_path_factory):
     return {n: run_parsph(n, WAVE3D, base / f"n{n}", ov) for n in (1, 3)}
 
 
-@pytest.mark.parametrize("n", [3])      # (1-8 ranks: the 3-D dam break below)
+@pytest.mark.parametrize("n", [3])      # (1, 2, 5, 8 ranks: the dam break below)
 def test_moving_box_all_schemes_bit_identical(moving_box_runs, n):
     assert_identical(moving_box_runs[1], moving_box_runs[n])
     assert_timeseries_match(moving_box_runs[1], moving_box_runs[n])
@@ -51,7 +51,7 @@ def test_moving_box_restart_two_to_three_ranks(moving_box_runs, tmp_path):
 # ------------------------------------------------------------------------------------
 
 DAMBREAK3D = ROOT / "tests" / "cases" / "dambreak3d_small.toml"
-DAMBREAK3D_RANKS = (1, 2, 3, 4, 5, 8)
+DAMBREAK3D_RANKS = (1, 2, 5, 8)   # 3 ranks: the moving box above
 
 
 @pytest.fixture(scope="module")

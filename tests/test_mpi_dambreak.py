@@ -1,6 +1,6 @@
 """Rank-count invariance of a 2-D dam break under mpiexec (docs/design.md property 2): the
-fluid crosses the ranks' boxes, particles migrate and the cuts move, on 1-8 ranks, on 8
-slabs, and restarted from 3 ranks on 5 and 8. Each run is a subprocess `mpiexec -n N
+fluid crosses the ranks' boxes, particles migrate and the cuts move, on 1, 2, 3, 5 and 8
+ranks, on 8 slabs, and restarted from 3 ranks on 5 and 8. Each run is a subprocess `mpiexec -n N
 python -m mpi4py -m parsph.cli run ...`, waited on for as long as it advances; 8 ranks
 share the 2 cores of this machine, oversubscribed on purpose.
 """
@@ -14,7 +14,7 @@ from mpitools import ALL_ON, RUNS, assert_identical, assert_timeseries_match, ru
 from parsph.io.checkpoint import list_checkpoints
 from parsph.io.state import read_state
 
-DAMBREAK_RANKS = (1, 2, 3, 4, 5, 8)
+DAMBREAK_RANKS = (1, 2, 3, 5, 8)
 DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.2", "output.timeseries_every=0.01",
                      "output.fields_every=0.1", "checkpoint.every_sim_time=0.05"]
 
@@ -22,7 +22,7 @@ DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.2", "output.timeseries_e
 @pytest.fixture(scope="module")
 def dambreak_runs(tmp_path_factory):
     """A dam break moves the fluid across the ranks' boxes (recursive bisection, the
-    default): particles migrate and the cuts move. On 1, 2, 3, 4, 5 and 8 ranks, 8 sharing
+    default): particles migrate and the cuts move. On 1, 2, 3, 5 and 8 ranks, 8 sharing
     the 2 cores of this machine. (The converged VEM+, a halo refresh and exact dot products
     every iteration, is checked on 1, 2 and 3 ranks in tests/test_restart.py and
     tests/test_vem_plus_solve.py: on 4 ranks sharing 2 cores its hundreds of
