@@ -50,7 +50,9 @@ def _parser():
     i.add_argument("--ranks", type=int, metavar="P", help="also print how P MPI ranks would "
                    "share the particles at t = 0 (parallel.decomposition): each rank's box, "
                    "owned and halo particles, neighbour ranks, and the work imbalance")
-    d = sub.add_parser("diff", help="compare two particle-state files field by field; exit 0 "
+    d = sub.add_parser("diff", help="compare two particle-state files (final.h5, fields) or "
+                       "two checkpoints, particle by particle (matched by gid, so files "
+                       "written on different rank counts compare), field by field; exit 0 "
                        "only if all fields are bit-identical")
     d.add_argument("a")
     d.add_argument("b")
@@ -169,9 +171,19 @@ def cmd_status(args):
     return code
 
 
+def read_particle_file(path):
+    """(fields, attrs) of a state file or of a checkpoint (its checksums verified)."""
+    from .io.checkpoint import FORMAT as CHECKPOINT_FORMAT, read_checkpoint
+    from .io.state import file_format, read_state
+    from .parallel import SerialDomain
+    if file_format(path) == CHECKPOINT_FORMAT:
+        return read_checkpoint(path, SerialDomain(None))
+    return read_state(path)
+
+
 def cmd_diff(args):
     from .io.state import diff_states, format_diff
-    diffs = diff_states(args.a, args.b)
+    diffs = diff_states(args.a, args.b, read=read_particle_file)
     print(format_diff(diffs))
     same = all(x.identical for x in diffs)
     print("bit-identical" if same else "DIFFERENT")

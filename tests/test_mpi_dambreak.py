@@ -5,7 +5,10 @@ python -m mpi4py -m parsph.cli run ...`, waited on for as long as it advances; 8
 share the 2 cores of this machine, oversubscribed on purpose.
 """
 import os
+import re
 import shutil
+import subprocess
+import sys
 
 import h5py
 import pytest
@@ -13,6 +16,11 @@ from mpitools import ALL_ON, RUNS, assert_identical, assert_timeseries_match, ru
 
 from parsph.io.checkpoint import list_checkpoints
 from parsph.io.state import read_state
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "parsph.cli", *map(str, args)],
+                          capture_output=True, text=True)
 
 DAMBREAK_RANKS = (1, 2, 3, 5, 8)
 DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.2", "output.timeseries_every=0.01",
@@ -49,6 +57,19 @@ def test_rcb_boxes_touch_at_edges_and_corners(dambreak_runs):
     line = next(x for x in log.splitlines() if x.startswith("decomposition rcb"))
     peers = [int(c) for c in line.split("neighbour ranks per rank")[-1].split()]
     assert len(peers) == 8 and max(peers) >= 3
+
+
+def test_checkpoints_of_any_rank_count_are_identical(dambreak_runs):
+    """`parsph diff` of two checkpoints: the 1-rank and the 8-rank run's at the same step
+    are the same state (rows in another order, matched by gid); two steps apart differ."""
+    one, eight = (dict(list_checkpoints(dambreak_runs[n])) for n in (1, 8))
+    steps = sorted(set(one) & set(eight))
+    assert len(steps) >= 3
+    for step in steps:
+        r = run_cli("diff", one[step], eight[step])
+        assert r.returncode == 0 and r.stdout.endswith("bit-identical\n"), r.stdout + r.stderr
+    r = run_cli("diff", one[steps[0]], eight[steps[1]])
+    assert r.returncode == 1 and re.search(r"^@step +DIFFERENT", r.stdout, re.M), r.stdout
 
 
 @pytest.mark.parametrize("n", [5, 8])

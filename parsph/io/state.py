@@ -448,14 +448,23 @@ def _attr_diff(name: str, a, b) -> FieldDiff:
     return FieldDiff("@" + name, same, d, 0 if same else 1, note)
 
 
-def diff_states(path_a, path_b) -> list[FieldDiff]:
-    """Compare two state files particle by particle (matched by gid), bit for bit.
+def file_format(path) -> str:
+    """The ``format`` attribute of a parsph HDF5 file ('parsph-state', 'parsph-checkpoint',
+    ...); StateFileError when it is not an HDF5 file."""
+    with _open_h5(path) as f:
+        return str(_plain(f.attrs.get("format", "")))
 
-    Returns one :class:`FieldDiff` per dataset present in either file (``gid`` first, then
-    alphabetical), then ``@time`` and ``@step`` for those attributes present in either file.
+
+def diff_states(path_a, path_b, read=read_state) -> list[FieldDiff]:
+    """Compare two particle files particle by particle (matched by gid), bit for bit.
+
+    ``read(path) -> (fields, attrs)`` reads one file (default: a state file); the rows may
+    come in any order, as a checkpoint's do. Returns one :class:`FieldDiff` per dataset
+    present in either file (``gid`` first, then alphabetical), then ``@time`` and ``@step``
+    for those attributes present in either file.
     """
-    fa, attrs_a = read_state(path_a)
-    fb, attrs_b = read_state(path_b)
+    fa, attrs_a = read(path_a)
+    fb, attrs_b = read(path_b)
     ga, gb = fa["gid"], fb["gid"]
     common, ia, ib = np.intersect1d(ga, gb, assume_unique=True, return_indices=True)
     n_only_a, n_only_b = ga.size - common.size, gb.size - common.size
