@@ -21,7 +21,8 @@
 # beta0 = 0 and 5 (spheric10-dR-b0, -b5; default 15) and with water's viscosity and
 # no-slip walls (spheric10-dR-nu-first); the 8.35 s runs with water's viscosity
 # (spheric10-dR-nu) and at dp = 2 mm (spheric10-dR-dp2); SPHERIC Test 10 in 3-D at dp =
-# 6 mm to 8.35 s (spheric10_3d-dp6, about 3.5 h on 2 ranks; spheric10_3d-dp6-nu with
+# 6 mm to 8.35 s (spheric10_3d-dp6, about 4 h on 2 ranks, and its 2-D section
+# spheric10-dR-dp6-2d, 20 min on 1; spheric10_3d-dp6-nu with
 # water's viscosity and no-slip walls, so that the side walls drag); the 50 s circular tank at dp =
 # 2.5 mm (circ50-dR-dp25, circ50-vcs-dp25)), so two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
@@ -114,6 +115,8 @@ run_one() {   # run_one NAME: the case and switches of one named run
     # the 2-D section of spheric10_3d: the same dp, h, lattice and fill, in 2-D
     spheric10-dR-dp8-2d) launch "$1" runs/spheric10.toml --set particles.dp=0.008 \
                          --set particles.hdp=1.5 --set time.t_end=2.5 --set output.timeseries_every=0.001 ;;
+    # the 2-D section of spheric10_3d-dp6 (dp = 6 mm, h = 1.5 dp), all four impacts
+    spheric10-dR-dp6-2d) launch "$1" "${SPHERIC[@]}" --set particles.dp=0.006 --set particles.hdp=1.5 ;;
     *) echo "paper.sh: unknown run '$1' (see the usage line)" >&2; exit 2 ;;
   esac
 }
@@ -127,8 +130,8 @@ GROUP_circular50=(circ50-dR circ50-vcs circ50-ops circ50-ops-vcs)
 GROUP_three_d=(dambreak3d spheric10_3d spheric10-dR-dp8-2d)
 GROUP_fidelity=(spheric10-dR-first spheric10-dR-a005 spheric10-dR-a01 spheric10-dR-a02
                 spheric10-dR-b0 spheric10-dR-b5 spheric10-dR-nu-first spheric10-dR-nu
-                spheric10-dR-dp2 spheric10_3d-dp6 spheric10_3d-dp6-nu circ50-dR-dp25
-                circ50-vcs-dp25)
+                spheric10-dR-dp2 spheric10_3d-dp6 spheric10-dR-dp6-2d spheric10_3d-dp6-nu
+                circ50-dR-dp25 circ50-vcs-dp25)
 
 [ $# -gt 0 ] || set -- all
 for arg in "$@"; do
