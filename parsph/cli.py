@@ -50,8 +50,8 @@ def _parser():
     i.add_argument("--ranks", type=int, metavar="P", help="also print how P MPI ranks would "
                    "share the particles at t = 0 (parallel.decomposition): each rank's box, "
                    "owned and halo particles, neighbour ranks, and the work imbalance")
-    d = sub.add_parser("diff", help="compare two particle-state files (final.h5, fields) or "
-                       "two checkpoints, particle by particle (matched by gid, so files "
+    d = sub.add_parser("diff", help="compare two particle-state files (final.h5) or two "
+                       "checkpoints, particle by particle (matched by gid, so files "
                        "written on different rank counts compare), field by field; exit 0 "
                        "only if all fields are bit-identical")
     d.add_argument("a")
