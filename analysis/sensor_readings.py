@@ -24,8 +24,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, SPHERIC10_FIRST_PEAK_SCATTER,
-                             SPHERIC10_IMPACTS, impact_peaks, impulse, open_run,
-                             read_pressure_csv, sample_rows)  # noqa: E402
+                             SPHERIC10_IMPACTS, impact_summary, open_run, read_pressure_csv,
+                             sample_rows)  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -55,15 +55,10 @@ def readings(out, sensor):
 def rows_of(name, what, t, p, t_exp, p_exp):
     mean, sd = SPHERIC10_FIRST_PEAK_SCATTER
     out = []
-    peaks = impact_peaks(t, p, [te for te, _ in SPHERIC10_IMPACTS])
-    for k, ((te, pe), (tr, pr)) in enumerate(zip(SPHERIC10_IMPACTS, peaks), 1):
-        cells = []
-        for w in IMPULSE_WINDOWS:
-            a, b = te - IMPULSE_LEAD, te - IMPULSE_LEAD + w
-            cells.append(f"{impulse(t, p, a, b) / impulse(t_exp, p_exp, a, b):.2f}")
+    for k, (tr, pr, ratio, impulses) in enumerate(impact_summary(t, p, t_exp, p_exp), 1):
         sigmas = f"{(pr - mean) / sd:+.1f}" if k == 1 else ""
-        out.append(f"| {name} | {what} | {k} | {tr:.3f} | {pr / 1e3:.2f} | {pr / pe:.2f} | "
-                   f"{sigmas} | " + " | ".join(cells) + " |")
+        out.append(f"| {name} | {what} | {k} | {tr:.3f} | {pr / 1e3:.2f} | {ratio:.2f} | "
+                   f"{sigmas} | " + " | ".join(f"{x:.2f}" for x in impulses) + " |")
     return out
 
 

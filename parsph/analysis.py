@@ -156,7 +156,11 @@ def read_pressure_csv(path):
     return data[:, 0], data[:, 1]
 
 
-def impact_peaks(time, pressure, around, half_window=0.25):
+#: an impact's peak is sought within this many seconds of the experiment's peak time
+IMPACT_HALF_WINDOW = 0.25
+
+
+def impact_peaks(time, pressure, around, half_window=IMPACT_HALF_WINDOW):
     """[(t_peak, p_peak)] : the largest finite pressure within ±half_window of each time in
     `around` ((nan, nan) where the window holds no finite sample)."""
     time, pressure = np.asarray(time), np.asarray(pressure)
@@ -189,6 +193,29 @@ def impulse(time, pressure, start, end):
     if len(t) < 2:
         return float("nan")
     return float(np.sum(0.5 * (p[1:] + p[:-1]) * np.diff(t)))
+
+
+def impact_summary(time, pressure, t_exp, p_exp):
+    """Each SPHERIC Test 10 impact of a record against the experiment's: [(t_peak [s],
+    p_peak [Pa], p_peak / the representative run's peak, [impulse / the experiment's
+    impulse over each of IMPULSE_WINDOWS from IMPULSE_LEAD before its peak])]. An impact
+    whose search window (±IMPACT_HALF_WINDOW) the record does not cover is NaN, and so is
+    an impulse whose window it does not cover: a run still on its way reports only what it
+    has finished."""
+    time, pressure = np.asarray(time, dtype=float), np.asarray(pressure, dtype=float)
+    end = time[-1] if time.size else -np.inf
+    out = []
+    peaks = impact_peaks(time, pressure, [te for te, _ in SPHERIC10_IMPACTS])
+    for (te, pe), (tr, pr) in zip(SPHERIC10_IMPACTS, peaks):
+        if end < te + IMPACT_HALF_WINDOW:
+            tr = pr = float("nan")
+        ratios = []
+        for w in IMPULSE_WINDOWS:
+            a, b = te - IMPULSE_LEAD, te - IMPULSE_LEAD + w
+            ratios.append(impulse(time, pressure, a, b) / impulse(t_exp, p_exp, a, b)
+                          if end >= b else float("nan"))
+        out.append((tr, pr, pr / pe, ratios))
+    return out
 
 
 def sample_rows(time, every, phase=0.0):

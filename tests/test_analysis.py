@@ -10,7 +10,7 @@ import xarray as xr
 from faults import run_watched
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
-                             impulse, nearest_neighbour_distance, open_checkpoints, open_run,
+                             impact_summary, impulse, nearest_neighbour_distance, open_checkpoints, open_run,
                              read_pressure_csv, ringing, rotation_about, sample_rows,
                              window_stats)
 from parsph.config import load_case
@@ -39,6 +39,30 @@ def test_experiment_peaks_are_the_documented_ones():
                                                                         SPHERIC10_IMPACTS])):
         assert abs(tp - te) < 0.003, (te, tp)        # docs/benchmarks.md §1, to its 3 decimals
         assert abs(pp - pe) < 0.006 * pe, (pe, pp)
+
+
+def test_impact_summary_of_the_experiment_itself_and_of_part_of_it():
+    """The experiment against itself: every impulse ratio exactly 1 and every peak its
+    documented value; twice the experiment: ratios 2; a record that stops between impacts 2
+    and 3 reports impacts 1 and 2 only, and a 140 ms window it has not finished as NaN."""
+    t, p = read_pressure_csv(EXPERIMENT)
+    for (te, pe), (tr, pr, ratio, impulses) in zip(SPHERIC10_IMPACTS,
+                                                   impact_summary(t, p, t, p)):
+        assert abs(tr - te) < 0.003 and ratio == pytest.approx(1.0, abs=0.006)
+        assert impulses == [1.0, 1.0]
+    for (_, pe), (_, pr, ratio, impulses) in zip(SPHERIC10_IMPACTS,
+                                                 impact_summary(t, 2 * p, t, p)):
+        assert ratio == pytest.approx(2.0, abs=0.012)
+        assert impulses == [pytest.approx(2.0, rel=1e-12)] * 2
+    stop = SPHERIC10_IMPACTS[1][0] + 0.26            # past impact 2's search window
+    part = t <= stop
+    rows = impact_summary(t[part], p[part], t, p)
+    assert [np.isnan(r[1]) for r in rows] == [False, False, True, True]
+    assert rows[1][3] == [1.0, 1.0] and np.isnan(rows[2][3]).all()
+    short = t <= SPHERIC10_IMPACTS[1][0] + 0.1       # inside impact 2's search window,
+    rows = impact_summary(t[short], p[short], t, p)  # past its 40 ms impulse, not its 140
+    assert not np.isnan(rows[0][1]) and np.isnan(rows[1][1])
+    assert rows[1][3][0] == 1.0 and np.isnan(rows[1][3][1])
 
 
 def test_sample_rows_of_a_jittered_record():
@@ -207,7 +231,8 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
                              "pressure_ringing.md", "pressure_peaks_sampled.md"],
              ["--sample-every", "0.01"]),
             ("drift.py", ["drift.png", "drift.md", "drift_windows.md"], []),
-            ("sensor_readings.py", ["sensor_readings.md", "sensor_readings.png"], [])):
+            ("sensor_readings.py", ["sensor_readings.md", "sensor_readings.png"], []),
+            ("impact_study.py", ["impact_study.md", "impact_study.png"], [])):
         res = analysis_script(script, short_run, "-o", tmp_path, *options)
         assert res.returncode == 0, res.stderr
         for name in outputs:
@@ -239,6 +264,9 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     readings = (tmp_path / "sensor_readings.md").read_text().splitlines()
     assert len(readings) == 4 + 2 * 2 * 4
     assert "sensor1_5ms: 2 mm face, fluid + walls, 5 ms mean, every 0.01 s" in readings[-1]
+    study = (tmp_path / "impact_study.md").read_text().splitlines()
+    assert len(study) == 4 + 1 and study[-1].count("(not reached)") == 4   # 300 steps
+    assert "| 2-D | 7.5 | 15 | inviscid, free-slip |" in study[-1]
     table = (tmp_path / "drift.md").read_text().splitlines()
     assert len(table) == 3 and "δR-SPH-VEM+-HPDC-VCS-OPS" in table[2]
     res = analysis_script("drift.py", tmp_path / "missing", "-o", tmp_path)
