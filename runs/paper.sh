@@ -22,8 +22,8 @@
 # no-slip walls (spheric10-dR-nu-first); the 8.35 s runs with water's viscosity
 # (spheric10-dR-nu) and at dp = 2 mm (spheric10-dR-dp2); SPHERIC Test 10 in 3-D at dp =
 # 6 mm to 8.35 s (spheric10_3d-dp6, about 4 h on 2 ranks, and its 2-D section
-# spheric10-dR-dp6-2d, 20 min on 1; spheric10_3d-dp6-nu with
-# water's viscosity and no-slip walls, so that the side walls drag); the 50 s circular tank at dp =
+# spheric10-dR-dp6-2d, 20 min on 1; spheric10_3d-dp6-nu with water's viscosity and
+# no-slip walls, so that the side walls drag); the 50 s circular tank at dp =
 # 2.5 mm (circ50-dR-dp25, circ50-vcs-dp25)), so two streams can share the machine, e.g. `NP=1 bash runs/paper.sh circ50-dR circ50-vcs &`
 # and `NP=1 bash runs/paper.sh circ50-ops circ50-ops-vcs &`.
 #

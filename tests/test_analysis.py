@@ -10,9 +10,9 @@ import xarray as xr
 from faults import run_watched
 
 from parsph.analysis import (SPHERIC10_IMPACTS, checkpoint_diagnostics, drift, impact_peaks,
-                             impact_summary, impulse, nearest_neighbour_distance, open_checkpoints, open_run,
-                             read_pressure_csv, ringing, rotation_about, sample_rows,
-                             window_stats)
+                             impact_summary, impulse, nearest_neighbour_distance,
+                             open_checkpoints, open_run, read_pressure_csv, ringing,
+                             rotation_about, sample_rows, window_stats)
 from parsph.config import load_case
 from parsph.simulation import Run
 

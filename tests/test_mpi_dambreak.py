@@ -17,14 +17,15 @@ from mpitools import ALL_ON, RUNS, assert_identical, assert_timeseries_match, ru
 from parsph.io.checkpoint import list_checkpoints
 from parsph.io.state import read_state
 
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "parsph.cli", *map(str, args)],
-                          capture_output=True, text=True)
-
 DAMBREAK_RANKS = (1, 2, 3, 5, 8)
 DAMBREAK = ALL_ON + ["particles.dp=0.04", "time.t_end=0.2", "output.timeseries_every=0.01",
                      "output.fields_every=0.1", "checkpoint.every_sim_time=0.05"]
+
+
+def run_cli(*args):
+    """`parsph args...` in a subprocess (one rank), its exit code and output captured."""
+    return subprocess.run([sys.executable, "-m", "parsph.cli", *map(str, args)],
+                          capture_output=True, text=True)
 
 
 @pytest.fixture(scope="module")
