@@ -26,9 +26,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, SPHERIC10_FIRST_PEAK_SCATTER,
-                             SPHERIC10_IMPACTS, impact_summary, open_run,
-                             read_pressure_csv)  # noqa: E402
+from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, NOT_REACHED,
+                             SPHERIC10_FIRST_PEAK_SCATTER, SPHERIC10_IMPACTS, impact_summary,
+                             open_run, read_pressure_csv)  # noqa: E402
 from parsph.config import CaseError, case_dim, load_case  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
@@ -53,7 +53,7 @@ def describe(out):
 def cell(row):
     tr, pr, ratio, impulses = row
     if math.isnan(pr):
-        return "(not reached)"
+        return NOT_REACHED
     text = f"{tr:.3f} s, {pr / 1e3:.2f} ({ratio:.2f})"
     if not any(math.isnan(x) for x in impulses):
         text += "; " + ", ".join(f"{x:.2f}" for x in impulses)

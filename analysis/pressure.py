@@ -20,6 +20,7 @@ would show if it had been written only every DT s, at four sampling phases (0, D
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -28,9 +29,10 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, SPHERIC10_FIRST_PEAK_SCATTER,
-                             SPHERIC10_IMPACTS, impact_peaks, impulse, open_run,
-                             read_pressure_csv, ringing, sample_rows)  # noqa: E402
+from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, NOT_REACHED,
+                             SPHERIC10_FIRST_PEAK_SCATTER, SPHERIC10_IMPACTS, impact_peaks,
+                             impulse, number, open_run, read_pressure_csv, ringing,
+                             sample_rows)  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,10 +52,11 @@ def peaks_table(rows):
              "|---|---|---|---|---|---|---|---|---|---|"]
     for name, peaks in rows:
         for k, ((te, pe), (tr, pr)) in enumerate(zip(SPHERIC10_IMPACTS, peaks), 1):
-            within = "yes" if abs(tr - te) <= TIME_TOLERANCE else "no"   # nan: "no"
-            sigmas = f"{(pr - mean) / sd:+.1f}" if k == 1 else ""
-            lines.append(f"| {name} | {k} | {te:.3f} | {tr:.3f} | {tr - te:+.3f} | {within} | "
-                         f"{pe / 1e3:.2f} | {pr / 1e3:.2f} | {pr / pe:.2f} | {sigmas} |")
+            within = "" if math.isnan(tr) else "yes" if abs(tr - te) <= TIME_TOLERANCE else "no"
+            sigmas = number((pr - mean) / sd, "+.1f") if k == 1 else ""
+            lines.append(f"| {name} | {k} | {te:.3f} | {number(tr, '.3f', NOT_REACHED)} | "
+                         f"{number(tr - te, '+.3f')} | {within} | {pe / 1e3:.2f} | "
+                         f"{number(pr / 1e3, '.2f')} | {number(pr / pe, '.2f')} | {sigmas} |")
     return "\n".join(lines) + "\n"
 
 
@@ -73,7 +76,8 @@ def impulse_table(runs, var, t_exp, p_exp):
             for w in IMPULSE_WINDOWS:
                 a, b = te - IMPULSE_LEAD, te - IMPULSE_LEAD + w
                 ie, ir = impulse(t_exp, p_exp, a, b), impulse(t, p, a, b)
-                cells.append(f"{ie:.1f} | {ir:.1f} | {ir / ie:.2f}")
+                cells.append(f"{ie:.1f} | {number(ir, '.1f', NOT_REACHED)} | "
+                             f"{number(ir / ie, '.2f')}")
             lines.append(f"| {label_of(ds, r)} | {k} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -93,7 +97,8 @@ def ringing_table(runs, var, t_exp, p_exp):
     for name, t, p in series:
         for k, (te, _) in enumerate(SPHERIC10_IMPACTS, 1):
             rms, period = ringing(t, p, te + a, te + b)
-            lines.append(f"| {name} | {k} | {rms / 1e3:.2f} | {period * 1e3:.1f} |")
+            lines.append(f"| {name} | {k} | {number(rms / 1e3, '.2f', NOT_REACHED)} | "
+                         f"{number(period * 1e3, '.1f')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -112,9 +117,10 @@ def sampled_peaks_table(runs, var, every):
                            in zip(impact_peaks(t[idx], p[idx], impacts), SPHERIC10_IMPACTS)])
         for k, (_, pe) in enumerate(SPHERIC10_IMPACTS):
             row = [ratio[k] for ratio in ratios]
+            spread = "" if any(math.isnan(x) for x in row) else f"{min(row):.2f}-{max(row):.2f}"
             lines.append(f"| {label_of(ds, r)} | {k + 1} | {pe / 1e3:.2f} | "
-                         + " | ".join(f"{x:.2f}" for x in row)
-                         + f" | {min(row):.2f}-{max(row):.2f} |")
+                         + " | ".join(number(x, ".2f", NOT_REACHED) for x in row)
+                         + f" | {spread} |")
     return "\n".join(lines) + "\n"
 
 

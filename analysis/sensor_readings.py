@@ -23,9 +23,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, SPHERIC10_FIRST_PEAK_SCATTER,
-                             SPHERIC10_IMPACTS, impact_summary, open_run, read_pressure_csv,
-                             sample_rows)  # noqa: E402
+from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, NOT_REACHED,
+                             SPHERIC10_FIRST_PEAK_SCATTER, SPHERIC10_IMPACTS, impact_summary,
+                             number, open_run, read_pressure_csv, sample_rows)  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,9 +56,10 @@ def rows_of(name, what, t, p, t_exp, p_exp):
     mean, sd = SPHERIC10_FIRST_PEAK_SCATTER
     out = []
     for k, (tr, pr, ratio, impulses) in enumerate(impact_summary(t, p, t_exp, p_exp), 1):
-        sigmas = f"{(pr - mean) / sd:+.1f}" if k == 1 else ""
-        out.append(f"| {name} | {what} | {k} | {tr:.3f} | {pr / 1e3:.2f} | {ratio:.2f} | "
-                   f"{sigmas} | " + " | ".join(f"{x:.2f}" for x in impulses) + " |")
+        sigmas = number((pr - mean) / sd, "+.1f") if k == 1 else ""
+        out.append(f"| {name} | {what} | {k} | {number(tr, '.3f', NOT_REACHED)} | "
+                   f"{number(pr / 1e3, '.2f')} | {number(ratio, '.2f')} | {sigmas} | "
+                   + " | ".join(number(x, ".2f") for x in impulses) + " |")
     return out
 
 

@@ -22,7 +22,8 @@ __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift
            "window_stats", "nearest_neighbour_distance", "sample_rows", "ringing",
            "read_pressure_csv", "checkpoint_diagnostics", "SPHERIC10_IMPACTS",
            "INTEGER_VARIABLES", "rotation_about", "impulse", "SPHERIC10_FIRST_PEAK_SCATTER",
-           "IMPULSE_LEAD", "IMPULSE_WINDOWS", "spin_up_against_analytic"]
+           "IMPULSE_LEAD", "IMPULSE_WINDOWS", "spin_up_against_analytic", "covers",
+           "number", "NOT_REACHED"]
 
 #: Diagnostics stored as float64 in timeseries.h5 but integer-valued.
 INTEGER_VARIABLES = ("step", "n_fluid", "n_lost")
@@ -160,14 +161,36 @@ def read_pressure_csv(path):
 IMPACT_HALF_WINDOW = 0.25
 
 
+def covers(time, start, end):
+    """Whether a record's sample times span [start, end] to within one mean sampling
+    interval. A window that a record still on its way leaves partly unsampled is not
+    measured: a partial impulse or ringing would look like a finished one."""
+    time = np.asarray(time, dtype=float)
+    if time.size < 2:
+        return False
+    step = (time[-1] - time[0]) / (time.size - 1)
+    return bool(time[0] <= start + step and time[-1] >= end - step)
+
+
+#: what a table shows for an impact that a run still on its way has not reached
+NOT_REACHED = "(not reached)"
+
+
+def number(x, spec, missing=""):
+    """`x` formatted by `spec` for a table cell, or `missing` where it is NaN (a window the
+    record does not cover, a dry probe), so that no cell reads 'nan'."""
+    return missing if np.isnan(x) else format(x, spec)
+
+
 def impact_peaks(time, pressure, around, half_window=IMPACT_HALF_WINDOW):
     """[(t_peak, p_peak)] : the largest finite pressure within ±half_window of each time in
-    `around` ((nan, nan) where the window holds no finite sample)."""
+    `around` ((nan, nan) where the record does not cover the window (`covers`) or the window
+    holds no finite sample)."""
     time, pressure = np.asarray(time), np.asarray(pressure)
     out = []
     for t0 in around:
         m = (time >= t0 - half_window) & (time <= t0 + half_window) & np.isfinite(pressure)
-        if not m.any():
+        if not m.any() or not covers(time, t0 - half_window, t0 + half_window):
             out.append((np.nan, np.nan))
             continue
         k = np.flatnonzero(m)[np.argmax(pressure[m])]
@@ -186,8 +209,11 @@ IMPULSE_WINDOWS = (0.040, 0.140)
 
 def impulse(time, pressure, start, end):
     """int_start^end p dt [Pa s] of a record, by the trapezoidal rule over its samples in
-    [start, end] (a dry probe's NaN counts as 0 Pa: no liquid, no load)."""
+    [start, end] (a dry probe's NaN counts as 0 Pa: no liquid, no load); NaN where the
+    record does not cover the window (`covers`)."""
     time, pressure = np.asarray(time, dtype=float), np.asarray(pressure, dtype=float)
+    if not covers(time, start, end):
+        return float("nan")
     m = (time >= start) & (time <= end)
     t, p = time[m], np.nan_to_num(pressure[m], nan=0.0)
     if len(t) < 2:
@@ -203,17 +229,13 @@ def impact_summary(time, pressure, t_exp, p_exp):
     an impulse whose window it does not cover: a run still on its way reports only what it
     has finished."""
     time, pressure = np.asarray(time, dtype=float), np.asarray(pressure, dtype=float)
-    end = time[-1] if time.size else -np.inf
     out = []
     peaks = impact_peaks(time, pressure, [te for te, _ in SPHERIC10_IMPACTS])
     for (te, pe), (tr, pr) in zip(SPHERIC10_IMPACTS, peaks):
-        if end < te + IMPACT_HALF_WINDOW:
-            tr = pr = float("nan")
         ratios = []
         for w in IMPULSE_WINDOWS:
             a, b = te - IMPULSE_LEAD, te - IMPULSE_LEAD + w
-            ratios.append(impulse(time, pressure, a, b) / impulse(t_exp, p_exp, a, b)
-                          if end >= b else float("nan"))
+            ratios.append(impulse(time, pressure, a, b) / impulse(t_exp, p_exp, a, b))
         out.append((tr, pr, pr / pe, ratios))
     return out
 
@@ -236,8 +258,10 @@ def ringing(time, pressure, start, end, degree=3):
     second), and the period of the largest peak of its Hann-windowed spectrum. After a
     wall impact a weakly compressible liquid rings at an acoustic period set by c0 and the
     depth; this measures how much of that a scheme leaves. Dry samples (NaN) are left out;
-    (nan, nan) when too few samples remain."""
+    (nan, nan) when too few samples remain or the record does not cover the window."""
     time, pressure = np.asarray(time), np.asarray(pressure)
+    if not covers(time, start, end):
+        return float("nan"), float("nan")
     m = (time >= start) & (time <= end) & np.isfinite(pressure)
     t, p = time[m], pressure[m]
     if len(t) < 2 * (degree + 2):

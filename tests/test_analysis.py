@@ -1,6 +1,7 @@
 """The analysis layer: the peak finder and the drift numbers on signals with known answers,
 checkpoints read back through xarray against the in-run time series, and the analysis
 scripts on a short real run."""
+import re
 import sys
 from pathlib import Path
 
@@ -31,6 +32,10 @@ def test_impact_peaks_of_known_pulses():
     assert abs(t2 - 4.0) < 1e-9 and abs(p2 - 5000.0) < 1e-6
     assert 5.5 <= t3 <= 6.0 or np.isnan(t3)     # only the NaN gap and zeros in that window
     assert np.isnan(impact_peaks(t, p, [20.0])[0][1])
+    # a record that stops inside the search window has not finished the impact: its
+    # largest sample so far (here the rising flank of the 5 kPa pulse) is not a peak
+    early = t < 3.99
+    assert np.isnan(impact_peaks(t[early], p[early], [4.0])[0][1])
 
 
 def test_experiment_peaks_are_the_documented_ones():
@@ -93,6 +98,7 @@ def test_ringing_of_a_known_oscillation():
     rms_quiet, _ = ringing(t, 2000.0 * np.sin(2 * np.pi * t / 1.6), 0.0, 0.3)
     assert rms_quiet < 0.02 * rms                  # the slow load is not counted as ringing
     assert np.isnan(ringing(t, p, 0.5, 0.6)[0])    # nothing in the window
+    assert np.isnan(ringing(t, p, 0.1, 0.5)[0])    # a window the record stops inside
 
 
 def test_impulse_of_a_known_pulse():
@@ -105,6 +111,9 @@ def test_impulse_of_a_known_pulse():
     assert impulse(t, p, 0.0, 0.1) == pytest.approx(4000.0 * 0.02 * 2 / np.pi, rel=1e-4)
     assert impulse(t, p, 0.0, 0.04) == pytest.approx(4000.0 * 0.02 / np.pi, rel=1e-4)
     assert np.isnan(impulse(t, p, 0.2, 0.3))
+    # the record ends at 0.0999 s: a window to 0.15 s is not measured (a run still on its
+    # way), though the whole pulse lies in the part it has
+    assert np.isnan(impulse(t, p, 0.0, 0.15))
 
 
 def test_rotation_about_of_solid_and_still_liquids():
@@ -264,6 +273,9 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     readings = (tmp_path / "sensor_readings.md").read_text().splitlines()
     assert len(readings) == 4 + 2 * 2 * 4
     assert "sensor1_5ms: 2 mm face, fluid + walls, 5 ms mean, every 0.01 s" in readings[-1]
+    assert readings[-1].count("(not reached)") == 1
+    for table in tmp_path.glob("*.md"):     # an unmeasured cell is empty, never 'nan'
+        assert re.search(r"\bnan\b", table.read_text()) is None, table.name
     study = (tmp_path / "impact_study.md").read_text().splitlines()
     assert len(study) == 4 + 1 and study[-1].count("(not reached)") == 4   # 300 steps
     assert "| 2-D | 7.5 | 15 | inviscid, free-slip |" in study[-1]
