@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .exactsum import exact_sum
+
 __all__ = ["RollTable", "Harmonic", "TankMotion"]
 
 _SPLIT = re.compile(r"[\s;,]+")
@@ -209,13 +211,21 @@ class RollTable:
         (grid scan + golden section over +-1 FFT bin) minimising the residual
         of the linear least-squares fit of (sin omega t, cos omega t, 1).
         Sets and returns (A, omega, phi, c) in radians / rad/s.
+
+        Every rank of a run, and every restart of it, fits for itself, so the fit must not
+        depend on how the process is launched: LAPACK's least squares (np.linalg.lstsq,
+        np.polyfit) sums in an order set by the number of BLAS threads, which follows the
+        cores a rank may use (its last bits differed between 1 and 2 threads, and a run
+        continued past the table's end parted from itself). The fits here solve the normal
+        equations from exact sums instead (:func:`_least_squares`).
         """
         t, y = self._fit_rows()
         span = t[-1] - t[0]
         n = t.size
         tu = np.linspace(t[0], t[-1], n)
         yu = np.interp(tu, t, y)
-        yu = yu - np.polyval(np.polyfit(tu - tu[0], yu, 1), tu - tu[0])
+        slope, intercept = _least_squares([tu - tu[0], np.ones_like(tu)], yu)
+        yu = yu - (slope * (tu - tu[0]) + intercept)
         spec = np.abs(np.fft.rfft(yu))
         spec[0] = 0.0
         dt = span / (n - 1)
@@ -225,11 +235,13 @@ class RollTable:
         dw = 2.0 * math.pi / (n * dt)          # one FFT bin, rad/s
         lo, hi = max(w0 - dw, 0.25 * dw), w0 + dw
 
+        one = np.ones_like(t)
+
         def solve(w):
-            M = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
-            coef, *_ = np.linalg.lstsq(M, y, rcond=None)
-            r = y - M @ coef
-            return float(r @ r), coef
+            sin_wt, cos_wt = np.sin(w * t), np.cos(w * t)
+            coef = _least_squares([sin_wt, cos_wt, one], y)
+            r = y - (coef[0] * sin_wt + coef[1] * cos_wt + coef[2])
+            return exact_sum(r * r), coef
 
         grid = np.linspace(lo, hi, 41)
         res = [solve(w)[0] for w in grid]
@@ -287,6 +299,33 @@ class RollTable:
         om = (thp - thm) / (2.0 * d)
         al = (thp - 2.0 * th0 + thm) / (d * d)
         return _out(th0, scalar), _out(om, scalar), _out(al, scalar)
+
+
+def _least_squares(columns, y):
+    """The coefficients x minimising |sum_j x_j columns[j] - y|^2, from the normal equations
+    G x = b (G_ij = sum_k c_ik c_jk, b_i = sum_k c_ik y_k) with every sum exact
+    (parsph.exactsum) and G solved by Gaussian elimination with partial pivoting in Python
+    floats: the same bits whatever the number of BLAS threads. For a few well-conditioned columns
+    (a line; a sine, a cosine and a constant over several periods) the normal equations lose
+    nothing that matters."""
+    n = len(columns)
+    g = [[exact_sum(columns[i] * columns[j]) for j in range(n)] for i in range(n)]
+    b = [exact_sum(columns[i] * y) for i in range(n)]
+    for k in range(n):
+        pivot = max(range(k, n), key=lambda i: abs(g[i][k]))
+        if g[pivot][k] == 0.0:
+            raise ValueError("least squares: the columns are linearly dependent")
+        g[k], g[pivot] = g[pivot], g[k]
+        b[k], b[pivot] = b[pivot], b[k]
+        for i in range(k + 1, n):
+            f = g[i][k] / g[k][k]
+            for j in range(k, n):
+                g[i][j] -= f * g[k][j]
+            b[i] -= f * b[k]
+    x = [0.0] * n
+    for k in reversed(range(n)):
+        x[k] = (b[k] - sum(g[k][j] * x[j] for j in range(k + 1, n))) / g[k][k]
+    return x
 
 
 # --------------------------------------------------------------------------- #

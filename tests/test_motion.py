@@ -1,12 +1,15 @@
 """Tests for parsph.motion (roll table, harmonics, rigid tank motion)."""
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from parsph.motion import Harmonic, RollTable, TankMotion
+from parsph.motion import Harmonic, RollTable, TankMotion, _least_squares
 
 TABLE = Path(__file__).resolve().parents[1] / "runs" / "data" / "SPHERIC10_roll_motion.dat"
 PIVOT = (0.0, 0.254)   # arbitrary pivot used by the kinematic tests
@@ -49,6 +52,35 @@ def test_table_fit_matches_benchmark(table):
     t_end = table.t_end
     assert table.theta(t_end + 0.5) == pytest.approx(float(table.fit_value(t_end + 0.5)))
     assert abs(table.theta(t_end + 1e-9) - table.theta(t_end)) < math.radians(0.2)
+
+
+def test_least_squares_recovers_a_sine_and_a_line():
+    # noise-free data: the normal equations from exact sums give the coefficients to
+    # rounding (well-conditioned columns: about seven periods of a sine, a cosine and 1)
+    t = np.linspace(1.0, 8.35, 147001)
+    sin_wt, cos_wt = np.sin(3.84 * t), np.cos(3.84 * t)
+    y = 0.0695 * sin_wt - 0.0421 * cos_wt - 5.2e-4
+    coef = _least_squares([sin_wt, cos_wt, np.ones_like(t)], y)
+    np.testing.assert_allclose(coef, [0.0695, -0.0421, -5.2e-4], rtol=1e-11, atol=1e-14)
+    slope, intercept = _least_squares([t, np.ones_like(t)], 2.5 * t - 1.0)
+    assert slope == pytest.approx(2.5, rel=1e-13) and intercept == pytest.approx(-1.0, rel=1e-12)
+    with pytest.raises(ValueError, match="linearly dependent"):
+        _least_squares([t, 2.0 * t], y)
+
+
+def test_table_fit_is_the_same_whatever_the_blas_threads():
+    """Every rank of a run, and every restart, fits the table for itself: the fit must have
+    the same bits however many BLAS threads the process gets (a rank bound to one core gets
+    one). With LAPACK's least squares it did not, and a chain of Slurm jobs continued past
+    the table's end parted from the uninterrupted run at t = 8.35 s."""
+    code = ("import sys; from parsph.motion import RollTable; "
+            "print([x.hex() for x in RollTable.from_file(sys.argv[1], after_end='fit').fit()])")
+    fits = [subprocess.run([sys.executable, "-c", code, str(TABLE)], capture_output=True,
+                           text=True, check=True,
+                           env=dict(os.environ, OPENBLAS_NUM_THREADS=str(n),
+                                    OMP_NUM_THREADS=str(n))).stdout
+            for n in (1, 2)]
+    assert fits[0] == fits[1] and fits[0].startswith("['0x"), fits
 
 
 def test_table_hold():
