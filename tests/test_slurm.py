@@ -12,9 +12,12 @@ that stopped its predecessor, at the next check, ~28 s after its start (measured
 spends ~3.5 s (more under load) starting up, so at most ~41 + ~25 s of stepping fit into two
 jobs. The test first measures the step rate of runs/demo.toml on 2 ranks (1500 steps) and
 gives the chain STEPPING_S = 90 s of steps at that rate (time.max_steps), so it needs at
-least 3 jobs on a machine of any speed (more under load). The result must be the
-uninterrupted run, bit for bit. Idle machine: ~3.5 min; the test waits as long as the chain
-advances (NO_PROGRESS_S).
+least 3 jobs at that rate, and more on a machine that slows down (MAX_RESUBMITS allows for
+a tenfold slowdown and more). A machine that speeds up after the measurement (a load that
+ended) can finish the chain within two jobs: that chain is checked as every chain is, and
+the test runs a new one sized by the fastest rate its jobs reached (RATE_MARGIN,
+MAX_ATTEMPTS). The last chain's result must be the uninterrupted run's, bit for bit. Idle
+machine: ~3.5 min; the test waits as long as the chain advances (NO_PROGRESS_S).
 """
 import hashlib
 import os
@@ -37,6 +40,12 @@ DEMO = ROOT / "runs" / "demo.toml"
 # checkpoints every 0.1 s of simulated time
 CHAIN_SETS = ["time.t_end=100.0", "checkpoint.every_sim_time=0.1", "output.progress_every=5"]
 STEPPING_S = 90
+# a chain that ends within two jobs (the machine sped up after the calibration) is run
+# again, sized by RATE_MARGIN times the fastest rate its jobs reached, up to MAX_ATTEMPTS
+RATE_MARGIN = 1.5
+MAX_ATTEMPTS = 3
+# a machine that slows down needs more jobs: ~3 at the calibrated rate, ~30 at a tenth of it
+MAX_RESUBMITS = 200
 TIME_LIMIT_MIN = 1            # --time=1: the smallest Slurm time limit
 WARN_S = 15                   # --signal=USR1@15
 # the chain, polled: ~2 min on an idle machine, longer on a busy one. It fails only when it
@@ -132,23 +141,77 @@ def steps_per_second(tmp_path):
 
 def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path):
     rate = steps_per_second(tmp_path)
-    sets = CHAIN_SETS + [f"time.max_steps={int(rate * STEPPING_S)}"]
-    t_start = time.monotonic()
     sources = source_digest()
+    attempts = []
+    for attempt in range(1, MAX_ATTEMPTS + 1):
+        sets = CHAIN_SETS + [f"time.max_steps={int(rate * STEPPING_S)}"]
+        chain = run_chain(tmp_path / f"chain-{attempt}", sets)
+        attempts.append(f"{rate:.0f} steps/s: {len(chain.lines)} jobs at {chain.job_rates} steps/s")
+        if len(chain.lines) >= 3:
+            break
+        # the chain ended, correctly, within two jobs: its jobs stepped faster than the
+        # calibration (the machine was busier while it was measured), so its length was too
+        # short to need resubmissions; try again, sized by the fastest rate seen since
+        rate = max([rate, *chain.job_rates]) * RATE_MARGIN
+    assert len(chain.lines) >= 3 and chain.counts[-1] >= 2, (
+        f"fewer than 2 resubmissions in {MAX_ATTEMPTS} chains, each sized by the fastest "
+        f"step rate seen before it ({'; '.join(attempts)})\n{chain.why}")
+
     # the reference: the same case in one go, outside Slurm
     ref = tmp_path / "ref"
+    t_ref = time.monotonic()
     res = mpi_parsph("run", DEMO, "-o", ref, *[x for s in sets for x in ("--set", s)])
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     with h5py.File(ref / "final.h5") as f:
         assert int(f.attrs["ranks"]) == 2
-    t_ref = time.monotonic() - t_start
+    t_ref = time.monotonic() - t_ref
 
-    out = tmp_path / "chain"
-    name = f"parsph-test-chain-{os.getpid()}"
-    env = job_env(CASE=str(DEMO), OUT=str(out), SETS=" ".join(sets),
-                  MAX_RESUBMITS="30", ENV_SCRIPT=str(ROOT / "scripts" / "env.sh"),
+    diff = parsph("diff", ref / "final.h5", chain.out / "final.h5")
+    if diff.returncode != 0 and source_digest() != sources:
+        pytest.fail("parsph/ was edited while this test ran, so the reference and the chain "
+                    "ran different code: run it again", pytrace=False)
+    assert diff.returncode == 0, f"{diff.stdout}{diff.stderr}\n{chain.why}"
+    t_chain_series, t_ref_series = read_time(chain.out), read_time(ref)
+    assert np.all(np.diff(t_chain_series) > 0), "duplicated or unordered times in the series"
+    assert len(t_chain_series) == len(t_ref_series)
+    assert np.array_equal(t_chain_series, t_ref_series)
+
+    # for the record (pytest -rP shows it): when each job got its signal
+    secs = re.findall(r"srun exit 0 after (\d+) s", chain.log)
+    print(f"chains: {'; '.join(attempts)}; reference {t_ref:.0f} s; last chain "
+          f"{chain.seconds:.0f} s; jobs ran {secs} s; stopped on SIGUSR1 at t = {chain.stops}")
+
+
+class Chain:
+    """A finished chain of slurm/chain.sbatch: its output directory, chain.log lines and
+    resubmission counts, the Slurm outputs of its jobs, their step rates and signal times."""
+
+    def __init__(self, out, seconds, job_outputs):
+        self.out, self.seconds, self.job_outputs = out, seconds, job_outputs
+        self.log = _text(out / "chain.log")
+        self.lines = self.log.splitlines()
+        self.counts = [int(m.group(1)) for m in
+                       (re.search(r" resubmission (\d+)/", l) for l in self.lines) if m]
+        text = "".join(job_outputs.values())
+        self.stops = re.findall(r"stopped on SIGUSR1 at t = ([0-9.]+) s", text)
+        # each job's summary line ("stopped on SIGUSR1 ..." or "done: ...") gives its rate
+        self.job_rates = [float(r) for r in re.findall(
+            r"^(?:stopped on SIGUSR1|done:) .*?\(([0-9.]+) steps/s", text, re.M)]
+        self.why = "chain.log:\n" + self.log + "\njob outputs (tails):\n" + "\n".join(
+            f"--- {k}\n{v[-1500:]}" for k, v in job_outputs.items())
+
+
+def run_chain(out, sets):
+    """Submit slurm/chain.sbatch for runs/demo.toml with `sets` into `out`, wait for as long
+    as it advances, and check that it ran as a chain must: one chain.log line per job, in
+    order, every job but the last unfinished and resubmitted after the warning signal, the
+    last one done. Returns the Chain."""
+    out.mkdir(parents=True)
+    name = f"parsph-test-chain-{os.getpid()}-{out.name}"
+    env = job_env(CASE=str(DEMO), OUT=str(out / "run"), SETS=" ".join(sets),
+                  MAX_RESUBMITS=str(MAX_RESUBMITS), ENV_SCRIPT=str(ROOT / "scripts" / "env.sh"),
                   SBATCH_TIMELIMIT=str(TIME_LIMIT_MIN), SBATCH_SIGNAL=f"USR1@{WARN_S}",
-                  SBATCH_JOB_NAME=name, SBATCH_OUTPUT=str(tmp_path / "slurm-%j.out"))
+                  SBATCH_JOB_NAME=name, SBATCH_OUTPUT=str(out / "slurm-%j.out"))
     t_chain = time.monotonic()
     try:
         res = run(["sbatch", "--parsable", "--ntasks=2", ROOT / "slurm" / "chain.sbatch"], 60,
@@ -163,10 +226,10 @@ def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path
             if q.returncode == 0 and not q.stdout.strip():
                 break
             now = time.monotonic()
-            progress = chain_progress(out, q.stdout)
+            progress = chain_progress(out / "run", q.stdout)
             if progress != last_progress:
                 last_progress, last_seen = progress, now
-            why = (f"queue: {q.stdout}{q.stderr}; chain.log:\n{_text(out / 'chain.log')}")
+            why = f"queue: {q.stdout}{q.stderr}; chain.log:\n{_text(out / 'run' / 'chain.log')}"
             assert now - last_seen < NO_PROGRESS_S, (
                 f"chain (first job {first}) made no progress for {NO_PROGRESS_S} s (jobs, "
                 f"checkpoints, rows: {progress}); {why}")
@@ -175,39 +238,19 @@ def test_chain_resubmits_itself_and_equals_the_uninterrupted_run(slurm, tmp_path
             time.sleep(2)
     finally:
         run(["scancel", "-n", name], 30)
-    t_chain = time.monotonic() - t_chain
+    chain = Chain(out / "run", time.monotonic() - t_chain,
+                  {p.name: p.read_text() for p in sorted(out.glob("slurm-*.out"))})
 
-    log = _text(out / "chain.log")
-    job_outputs = {p.name: p.read_text() for p in sorted(tmp_path.glob("slurm-*.out"))}
-    why = "chain.log:\n" + log + "\njob outputs (tails):\n" + "\n".join(
-        f"--- {k}\n{v[-1500:]}" for k, v in job_outputs.items())
-    status = parsph("status", out)
+    why = chain.why
+    status = parsph("status", chain.out)
     assert status.returncode == 0, f"parsph status: {status.stdout}{status.stderr}\n{why}"
-    lines = log.splitlines()
-    counts = [int(m.group(1)) for m in (re.search(r" resubmission (\d+)/", l) for l in lines)
-              if m]
-    assert counts == list(range(len(lines))), why          # one line per job, in order
-    assert len(lines) >= 3 and counts[-1] >= 2, f"fewer than 2 resubmissions\n{why}"
-    assert "chain done" in lines[-1] and "CHAIN STOPPED" not in log, why
-    assert all("unfinished" in l and "resubmitted as job" in l for l in lines[:-1]), why
+    assert chain.lines and chain.counts == list(range(len(chain.lines))), why   # one per job
+    assert "chain done" in chain.lines[-1] and "CHAIN STOPPED" not in chain.log, why
+    assert all("unfinished" in l and "resubmitted as job" in l for l in chain.lines[:-1]), why
     # every job but the last stopped on the real warning signal, not on a time limit
-    stops = re.findall(r"stopped on SIGUSR1 at t = ([0-9.]+) s", "".join(job_outputs.values()))
-    assert len(stops) == len(lines) - 1, why
-
-    diff = parsph("diff", ref / "final.h5", out / "final.h5")
-    if diff.returncode != 0 and source_digest() != sources:
-        pytest.fail("parsph/ was edited while this test ran, so the reference and the chain "
-                    "ran different code: run it again", pytrace=False)
-    assert diff.returncode == 0, f"{diff.stdout}{diff.stderr}\n{why}"
-    t_chain_series, t_ref_series = read_time(out), read_time(ref)
-    assert np.all(np.diff(t_chain_series) > 0), "duplicated or unordered times in the series"
-    assert len(t_chain_series) == len(t_ref_series)
-    assert np.array_equal(t_chain_series, t_ref_series)
-
-    # for the record (pytest -rP shows it): when each job got its signal
-    secs = re.findall(r"srun exit 0 after (\d+) s", log)
-    print(f"{rate:.0f} steps/s; reference {t_ref:.0f} s; chain of {len(lines)} jobs {t_chain:.0f} s; "
-          f"jobs ran {secs} s; stopped on SIGUSR1 at t = {stops}")
+    assert len(chain.stops) == len(chain.lines) - 1, why
+    assert len(chain.job_rates) == len(chain.lines), why
+    return chain
 
 
 def chain_progress(out, queue):
