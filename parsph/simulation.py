@@ -9,7 +9,7 @@ import re
 import time as wallclock
 from pathlib import Path
 
-from . import __version__
+from . import __version__, provenance
 from .case_setup import build_grid, build_motion, build_particles, check_case_inputs
 from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
                      lattice_rounding, to_toml)
@@ -201,6 +201,18 @@ class Run:
                  f"h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
                  f"dt = {s.dt:.3e} s, rhoref = {s.rhoref:.6f}; set-up "
                  f"{wallclock.perf_counter() - t0:.1f} s")
+        self.software = provenance.software_stack()
+        self.log(f"software: {provenance.describe(self.software)}")
+        if resume:
+            changed = provenance.differences(resume[2].get("software"), self.software)
+            if "software" not in resume[2]:
+                self.log("note: the checkpoint does not record the software it was written "
+                         "with (parsph before software records)")
+            elif changed:
+                self.log(f"warning: this restart computes with other software than the "
+                         f"checkpoint was written with ({'; '.join(changed)}): the "
+                         f"continuation is a valid run, but its bits may differ from an "
+                         f"uninterrupted run's")
         for key, given, used in lattice_rounding(case):
             change = (used - given) / given
             level = "warning" if abs(change) > ROUNDING_WARNING else "note"
@@ -245,7 +257,8 @@ class Run:
     def _open_timeseries(self, resume, new_timeseries):
         s = self.solver
         attrs = {"case": self.case.case.name, "label": self.label,
-                 "code_version": __version__, "derived": json.loads(json.dumps(s.d.__dict__))}
+                 "code_version": __version__, "derived": json.loads(json.dumps(s.d.__dict__)),
+                 "software": self.software}
         path = self.out / "timeseries.h5"
         variables = timeseries_variables(self.case)
         if resume and new_timeseries:
@@ -326,6 +339,7 @@ class Run:
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "dim": s.dim, "label": self.label, "code_version": __version__,
             "case_toml": resolved_case_toml(self.case), "ranks": s.domain.size,
+            "software": self.software,
             "n_migrated": s.domain.n_migrated, "n_rebalances": s.domain.n_rebalances}
 
     def checkpoint_attrs(self):
@@ -335,7 +349,7 @@ class Run:
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "ppe_iterations_total": s.ppe_iterations_total, "dim": s.dim,
             "label": self.label, "code_version": __version__, "ranks": s.domain.size,
-            "case_toml": to_toml(case_to_dict(self.case)),
+            "software": self.software, "case_toml": to_toml(case_to_dict(self.case)),
             "motion": {"prescribed": "positions, velocities and accelerations of the walls "
                        "are functions of time only", "time": s.time},
             "run": {"timeseries_every": self.ts_schedule.every,

@@ -4,11 +4,13 @@ checkpoint, on the same or another rank count, is the run that was never interru
 Case: runs/demo.toml (SPHERIC Test 10 at dp = 7.5 mm, 1440 fluid + 1568 wall particles)
 with every scheme on, so every persistent field (psi, p_VCS, p_VEM-II) is in play.
 """
+import json
 import os
 import signal
 import sys
 
 import h5py
+import numba
 import numpy as np
 import pytest
 from faults import Launched, run_watched, serial_env
@@ -62,6 +64,7 @@ def test_exact_restart_one_rank(uninterrupted, tmp_path):
         (out / "fields" / "index.json").read_text()
     log = (out / "log.txt").read_text()
     assert f"restart from {out}/checkpoints/ckpt_{N_STEPS // 2:09d}.h5" in log
+    assert "other software" not in log and log.count("software: python ") == 2
 
 
 def test_exact_restart_two_to_three_ranks(uninterrupted, tmp_path):
@@ -182,6 +185,27 @@ def test_restart_refuses_physics_changes(three_checkpoints):
     (out / "empty").mkdir()
     res = parsph("restart", out / "empty")
     assert res.returncode == 2 and "no checkpoints" in res.stderr
+
+
+def test_a_restart_on_other_software_says_it_may_part(three_checkpoints):
+    """Checkpoints and the final state record the software and CPU they were computed with;
+    a restart on another numba (or numpy, CPU, ...) logs that its continuation may differ
+    from the uninterrupted run's bits (docs/design.md property 3)."""
+    out, found = three_checkpoints
+    newest = found[0][1]
+    with h5py.File(newest, "r+") as f:
+        stack = json.loads(f.attrs["software_json"])
+        assert stack["numpy"] == np.__version__ and stack["numba"] == numba.__version__
+        assert stack["h5py"] == h5py.__version__ and stack["cpu"]
+        f.attrs["software_json"] = json.dumps(dict(stack, numba="0.0.1"))
+    with h5py.File(out / "final.h5") as f:
+        assert json.loads(f.attrs["software_json"]) == stack
+    res = parsph("restart", out, "--set", "time.max_steps=160")
+    assert res.returncode == 0, res.stderr
+    log = (out / "log.txt").read_text()
+    assert f"restart from {newest}" in log
+    assert (f"warning: this restart computes with other software than the checkpoint was "
+            f"written with (numba 0.0.1 -> {numba.__version__})") in log
 
 
 def launch_and_signal(cmd, env, out, sig, seen=None):
