@@ -60,3 +60,10 @@ def differences(recorded: dict | None, current: dict) -> list[str]:
         return []
     return [f"{k} {recorded.get(k, '?')} -> {current[k]}" for k in current
             if recorded.get(k) != current[k]]
+
+
+def rank_differences(stacks: list[dict]) -> list[str]:
+    """One line for each rank whose stack is not rank 0's (the run records rank 0's)."""
+    return [f"rank {rank} computes with other software or another CPU than rank 0 "
+            f"({'; '.join(differences(stacks[0], stack))})"
+            for rank, stack in enumerate(stacks) if stack != stacks[0]]

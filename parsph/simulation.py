@@ -201,8 +201,13 @@ class Run:
                  f"h = {s.d.h:g} m, c0 = {s.d.c0:.4g} m/s, "
                  f"dt = {s.dt:.3e} s, rhoref = {s.rhoref:.6f}; set-up "
                  f"{wallclock.perf_counter() - t0:.1f} s")
-        self.software = provenance.software_stack()
+        # one record for the run: rank 0's (a collective attribute write needs the same
+        # value on every rank); a rank that differs is named
+        stacks = s.domain.allgather(provenance.software_stack())
+        self.software = stacks[0]
         self.log(f"software: {provenance.describe(self.software)}")
+        for line in provenance.rank_differences(stacks):
+            self.log(f"warning: {line}")
         if resume:
             changed = provenance.differences(resume[2].get("software"), self.software)
             if "software" not in resume[2]:
