@@ -305,9 +305,9 @@ def _least_squares(columns, y):
     """The coefficients x minimising |sum_j x_j columns[j] - y|^2, from the normal equations
     G x = b (G_ij = sum_k c_ik c_jk, b_i = sum_k c_ik y_k) with every sum exact
     (parsph.exactsum) and G solved by Gaussian elimination with partial pivoting in Python
-    floats: the same bits whatever the number of BLAS threads. For a few well-conditioned columns
-    (a line; a sine, a cosine and a constant over several periods) the normal equations lose
-    nothing that matters."""
+    floats: the same bits whatever the number of BLAS threads. For a few well-conditioned
+    columns (a line; a sine, a cosine and a constant over several periods) the normal
+    equations lose nothing that matters."""
     n = len(columns)
     g = [[exact_sum(columns[i] * columns[j]) for j in range(n)] for i in range(n)]
     b = [exact_sum(columns[i] * y) for i in range(n)]

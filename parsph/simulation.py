@@ -208,12 +208,12 @@ class Run:
         self.log(f"software: {provenance.describe(self.software)}")
         for line in provenance.rank_differences(stacks):
             self.log(f"warning: {line}")
-        if resume:
-            changed = provenance.differences(resume[2].get("software"), self.software)
-            if "software" not in resume[2]:
-                self.log("note: the checkpoint does not record the software it was written "
-                         "with (parsph before software records)")
-            elif changed:
+        if resume and "software" not in resume[2]:
+            self.log("note: the checkpoint does not record the software it was written "
+                     "with (parsph before software records)")
+        elif resume:
+            changed = provenance.differences(resume[2]["software"], self.software)
+            if changed:
                 self.log(f"warning: this restart computes with other software than the "
                          f"checkpoint was written with ({'; '.join(changed)}): the "
                          f"continuation is a valid run, but its bits may differ from an "

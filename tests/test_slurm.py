@@ -187,7 +187,7 @@ class Chain:
     resubmission counts, the Slurm outputs of its jobs, their step rates and signal times."""
 
     def __init__(self, out, seconds, job_outputs):
-        self.out, self.seconds, self.job_outputs = out, seconds, job_outputs
+        self.out, self.seconds = out, seconds
         self.log = _text(out / "chain.log")
         self.lines = self.log.splitlines()
         self.counts = [int(m.group(1)) for m in
