@@ -1,5 +1,6 @@
-"""One Markdown report for a set of runs: what each run is, the drift figure and table,
-the Sensor 1 pressure figure and peak table (runs that have the probe), and field maps.
+"""One Markdown report for a set of runs: what each run is and the pieces it was stepped
+in, the drift figure and table, the Sensor 1 pressure figure and peak table (runs that
+have the probe), and field maps.
 
     python analysis/report.py OUT [OUT ...] -o REPORTDIR [--divu-times 2.8 6.7 9.5]
         [--density-times 1.5 7.4 11.3] [--window 5] [--sample-every 0.01]
@@ -20,6 +21,7 @@ import pressure  # noqa: E402
 
 from parsph.analysis import open_fields, open_run  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
+from parsph.runlog import pieces_table, read_pieces  # noqa: E402
 
 
 def run_line(out):
@@ -50,6 +52,13 @@ def main(argv=None):
         return 2
     doc = ["# parsph report", "", "| run | scheme | t_end [s] | steps | last log line |",
            "|---|---|---|---|---|", *[l for l, _ in lines], ""]
+    doc += ["## How each run was stepped", "", "The pieces of each run (`parsph status OUT "
+            "--pieces`, from its log.txt): each run or restart until a signal, a failure, a "
+            "kill or the end. A restart continues the run bit for bit, on any rank count, unless its "
+            "row says that it computed with other software than its checkpoint was written "
+            "with.", ""]
+    for r in args.runs:
+        doc += [f"`{r}`:", "", pieces_table(read_pieces(r))]
     if drift.main([*args.runs, "-o", str(out), "--window", str(args.window)]) != 0:
         return 2
     doc += ["## Drift", "", "![drift](drift.png)", "", (out / "drift.md").read_text(), "",

@@ -44,6 +44,10 @@ def _parser():
                         "time.max_steps), 1 if it can be continued with `parsph restart`, 2 "
                         "if there is no intact checkpoint, 3 if it failed (physics stop)")
     st.add_argument("out")
+    st.add_argument("--pieces", action="store_true", help="also list the pieces the run was "
+                    "stepped in, from its log.txt: each run or restart, its rank count, "
+                    "where it started and ended and how, its steps and wall time, and the "
+                    "steps a killed piece lost and the next one computed again")
     i = sub.add_parser("info", help="print the resolved case, derived constants, counts")
     i.add_argument("case")
     i.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
@@ -168,6 +172,10 @@ def cmd_status(args):
     from .simulation import run_status
     code, line = run_status(args.out)
     print(line)
+    if args.pieces:
+        from .runlog import pieces_table, read_pieces
+        print()
+        print(pieces_table(read_pieces(args.out)), end="")
     return code
 
 

@@ -264,6 +264,8 @@ def test_analysis_scripts_on_a_real_run(short_run, tmp_path):
     text = (rep / "report.md").read_text()
     for figure in ("drift.png", "pressure.png", "fields_divu.png", "fields_kernel_density.png"):
         assert f"]({figure})" in text and (rep / figure).stat().st_size > 0
+    # the run is one piece from t = 0 to its time.max_steps
+    assert "| 1 | start | 1 | 0.000000 | 0 |" in text and "| done (time.max_steps) |" in text
     peaks = (tmp_path / "pressure_peaks.md").read_text().splitlines()
     assert len(peaks) == 2 + 4          # header + one row per impact (nan: run too short)
     sampled = (tmp_path / "pressure_peaks_sampled.md").read_text().splitlines()

@@ -21,6 +21,7 @@ from parsph.analysis import open_run
 from parsph.config import load_case
 from parsph.io.checkpoint import field_checksum, list_checkpoints, read_checkpoint
 from parsph.parallel import SerialDomain
+from parsph.runlog import read_pieces, recomputed_steps, summary
 from parsph.simulation import Run
 
 DEMO = RUNS / "demo.toml"
@@ -240,8 +241,17 @@ def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     assert status.returncode == 1 and "unfinished" in status.stdout
     res = parsph("restart", out, "--set", f"time.max_steps={step + 20}")
     assert res.returncode == 0, res.stderr
-    assert parsph("status", out).returncode == 0
+    shown = parsph("status", out, "--pieces")
+    assert shown.returncode == 0
     assert_no_duplicate_times(out)
+    # the log tells how the run was split: the two pieces, read back from its real lines
+    pieces = read_pieces(out)
+    assert [(p.source, p.ranks, p.step_start, p.step_end, p.ended) for p in pieces] == [
+        ("start", 1, 0, step, "stopped on SIGTERM"),
+        (os.path.basename(path), 1, step, step + 20, "done (time.max_steps)")]
+    assert pieces[0].t_end == round(attrs["time"], 6) == pieces[1].t_start < pieces[1].t_end
+    assert all(p.wall > 0 and not p.remarks for p in pieces)
+    assert summary(pieces) in shown.stdout and recomputed_steps(pieces) == [0, 0]
 
 
 def test_signal_during_set_up_stops_after_the_first_step(tmp_path):
