@@ -19,7 +19,6 @@ import numpy as np
 from .kernels.space import load, separation
 
 GID_BITS = 40   # sort key = cell << 40 | gid: up to 1e12 particles, 8e6 cells
-ONE = np.uint64(1)   # steps an unsigned list position (uint64 + int64 would be a float)
 
 
 @dataclass(frozen=True)
@@ -135,7 +134,35 @@ def cell_of(px, py, pz, origin, inv_cell, shape, dim):
 
 
 @functools.cache
+def _lister(dim):
+    @numba.njit(cache=True, inline="always")
+    def list_neighbours(pos, i, cell_x, cell_row, cell_start, shape, radius2, index, k,
+                        end):
+        """The number of particles within sqrt(radius2) of particle i (i excluded), found
+        in (cell, gid) order in the 3^D cells around its own; as many as fit are written
+        to index[k:end] in that order (end = k: only counted)."""
+        ncx = shape[0]
+        ncy = shape[1]
+        xi, yi, zi = load(pos, i, dim)
+        c = 0
+        cx = cell_x[i]
+        z0, z1, y0, y1 = neighbour_row_bounds(cell_row[i] % ncy, cell_row[i] // ncy, shape)
+        for rz in range(z0, z1):
+            for ry in range(y0, y1):
+                j0, j1 = row_range(cell_start, ncx, cx, rz * ncy + ry)
+                for j in range(j0, j1):
+                    if separation(pos, xi, yi, zi, j, dim)[3] <= radius2 and j != i:
+                        if k + c < end:
+                            index[k + c] = j
+                        c += 1
+        return c
+    return list_neighbours
+
+
+@functools.cache
 def _scanner(dim):
+    list_neighbours = _lister(dim)
+
     @numba.njit(parallel=True, cache=True)
     def scan_neighbours(pos, rows, cell_x, cell_row, cell_start, shape, radius2, start,
                         index, fill):
@@ -143,51 +170,101 @@ def _scanner(dim):
         gid) order: without `fill`, their number into start[i + 1]; with it, the neighbours
         themselves into index[start[i]:start[i + 1]] (start the running sum of the counts).
         The other particles keep start[i + 1] = 0: an empty list."""
-        ncx = shape[0]
-        ncy = shape[1]
         for row in numba.prange(rows.shape[0]):
             i = rows[row]
-            xi, yi, zi = load(pos, i, dim)
-            c = 0
-            k = start[i]
-            cx = cell_x[i]
-            z0, z1, y0, y1 = neighbour_row_bounds(cell_row[i] % ncy, cell_row[i] // ncy,
-                                                  shape)
-            for rz in range(z0, z1):
-                for ry in range(y0, y1):
-                    j0, j1 = row_range(cell_start, ncx, cx, rz * ncy + ry)
-                    for j in range(j0, j1):
-                        if separation(pos, xi, yi, zi, j, dim)[3] <= radius2 and j != i:
-                            if fill:
-                                index[k] = j
-                                k += ONE
-                            c += 1
-            if not fill:
-                start[i + 1] = c
+            if fill:
+                list_neighbours(pos, i, cell_x, cell_row, cell_start, shape, radius2, index,
+                                np.int64(start[i]), np.int64(start[i + 1]))
+            else:
+                start[i + 1] = list_neighbours(pos, i, cell_x, cell_row, cell_start, shape,
+                                               radius2, index, 0, 0)
     return scan_neighbours
+
+
+@functools.cache
+def _appender(dim):
+    list_neighbours = _lister(dim)
+
+    @numba.njit(cache=True)
+    def append_neighbours(pos, rows, cell_x, cell_row, cell_start, shape, radius2, start,
+                          index, row0, k0):
+        """One scan, in the order of `rows` (ascending): from rows[row0] on, the
+        neighbours within sqrt(radius2) of each particle i are appended to index from
+        position k0, in (cell, gid) order, and their number goes into start[i + 1]. Stops
+        at the first particle whose list does not fit in `index`; returns (the row it
+        stopped at, or len(rows), entries used), so the caller can grow `index` and go on
+        from there. The same lists as `scan_neighbours`, with one scan instead of two."""
+        capacity = index.shape[0]
+        k = k0
+        for row in range(row0, rows.shape[0]):
+            i = rows[row]
+            c = list_neighbours(pos, i, cell_x, cell_row, cell_start, shape, radius2, index,
+                                k, capacity)
+            if k + c > capacity:
+                return row, k
+            start[i + 1] = c
+            k += c
+        return rows.shape[0], k
+    return append_neighbours
+
+
+#: room for this many times the previous list's entries when a single-pass build starts;
+#: a list that outgrows it doubles its room and goes on
+LIST_ROOM = 1.05
 
 
 class NeighbourListBuilder:
     """Verlet list in CSR form: the neighbours of i within `radius` (2h + skin) are
     index[start[i]:start[i+1]], in (cell, gid) order. Built once per sort and used by every
     pass of the step; valid while no particle has moved more than skin/2 since the sort.
-    Two scans of the 3^D cells: the first counts each particle's neighbours, the second
-    writes them where the running sum of the counts puts them, so the list is built in
-    place, with no buffer of fixed-width rows. Only the particles of `rows` get a list:
-    a rank lists its owned particles, whose sums are its results, and leaves its halo
-    copies (whose neighbourhoods it holds only in part) with none."""
+    Only the particles of `rows` get a list: a rank lists its owned particles, whose sums
+    are its results, and leaves its halo copies (whose neighbourhoods it holds only in
+    part) with none. The list is built in place, with no buffer of fixed-width rows, in
+    one of two ways that give the same list:
+    - with several numba threads, two parallel scans of the 3^D cells: the first counts
+      each particle's neighbours, the second writes them where the running sum of the
+      counts puts them;
+    - on one thread (a rank of an MPI run), one scan that appends each list to the last,
+      into room for LIST_ROOM times the previous build's entries (the first build takes
+      the two scans), trimmed in place at the end. The neighbour scans are most of a
+      sort, and a violent flow sorts every few steps: one scan instead of two takes a
+      quarter off a sort (docs/performance.md)."""
+
+    def __init__(self):
+        self.previous_entries = 0
 
     def build(self, pos, rows, cell_x, cell_row, cell_start, shape, radius):
         n = pos.shape[0]
-        scan = _scanner(pos.shape[1])
         start = np.zeros(n + 1, dtype=np.uint64)
-        index = np.empty(0, dtype=np.uint32)
         r2 = radius * radius
-        scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, False)
-        np.cumsum(start, out=start)
-        index = np.empty(int(start[-1]), dtype=np.uint32)
-        scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, True)
+        ascending = rows.shape[0] < 2 or bool(np.all(rows[1:] > rows[:-1]))
+        if numba.get_num_threads() == 1 and self.previous_entries and ascending:
+            index = self._append(pos, rows, cell_x, cell_row, cell_start, shape, r2, start)
+        else:
+            scan = _scanner(pos.shape[1])
+            index = np.empty(0, dtype=np.uint32)
+            scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, False)
+            np.cumsum(start, out=start)
+            index = np.empty(int(start[-1]), dtype=np.uint32)
+            scan(pos, rows, cell_x, cell_row, cell_start, shape, r2, start, index, True)
+        self.previous_entries = len(index)
         return start, index
+
+    def _append(self, pos, rows, cell_x, cell_row, cell_start, shape, r2, start):
+        append = _appender(pos.shape[1])
+        index = np.empty(int(LIST_ROOM * self.previous_entries) + 64, dtype=np.uint32)
+        row, used = 0, 0
+        while True:
+            row, used = append(pos, rows, cell_x, cell_row, cell_start, shape, r2, start,
+                               index, row, used)
+            if row == rows.shape[0]:
+                break
+            grown = np.empty(2 * len(index), dtype=np.uint32)
+            grown[:used] = index[:used]
+            index = grown
+        np.cumsum(start, out=start)
+        index.resize(used, refcheck=False)   # in place: the room beyond is given back
+        return index
 
 
 def index_sorted(grid, builder, particles, sorted_cell, listed, from_sorted_positions=False):

@@ -323,6 +323,7 @@ class MPIDomain:
         for q in sources:
             idx = np.flatnonzero(origin == q)
             self._recv[q] = idx[np.argsort(gid[idx], kind="stable")]
+        self.nb_start = self.nb_index = None   # dead: the new list may take their memory
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
             self.grid, self.neighbours, particles, sorted_cell,
             np.flatnonzero(self.owned_mask), from_sorted_positions)

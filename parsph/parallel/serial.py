@@ -35,6 +35,7 @@ class SerialDomain:
         key = particles.pos_sorted if from_sorted_positions else particles.pos
         order, sorted_cell = self.grid.sort_order(key, particles.gid)
         particles.take(order, carry)
+        self.nb_start = self.nb_index = None   # dead: the new list may take their memory
         self.cell_start, self.nb_start, self.nb_index = index_sorted(
             self.grid, self.neighbours, particles, sorted_cell, np.arange(particles.n),
             from_sorted_positions)
