@@ -36,14 +36,6 @@ ROOT = Path(__file__).resolve().parent.parent
 FIGURE = re.compile(r"^(?P<label>[^:]+): (?P<value>[-+0-9.eE]+)(?P<unit>.*)$")
 
 
-def rss_bytes(field):
-    """VmRSS or VmHWM of this process [bytes]."""
-    for line in Path("/proc/self/status").read_text().splitlines():
-        if line.startswith(field + ":"):
-            return int(line.split()[1]) * 1024
-    raise OSError(f"/proc/self/status has no {field}")
-
-
 def build(args):
     """The Solver of the case at t = 0 or of the checkpoint's state (serial domain)."""
     from parsph.parallel import SerialDomain
@@ -60,6 +52,7 @@ def build(args):
 
 def measure(args):
     """Print this process's figures: the mean of --sorts sorts after one warm-up sort."""
+    from memory import status_kib as rss_bytes   # benchmarks/memory.py's /proc reader
     s = build(args)
     s.sort(between_steps=True)      # compiles (or loads) the kernels
     Path("/proc/self/clear_refs").write_text("5")     # the high-water mark starts again
