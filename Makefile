@@ -13,7 +13,7 @@ setup:
 
 demo: setup
 	$(ENV) NUMBA_NUM_THREADS=1 scripts/mpirun-graceful -n $(NP) $(PY) -m mpi4py -m parsph.cli run runs/demo.toml -o out/demo --overwrite
-	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo/plots
+	$(ENV) $(PY) analysis/plot_timeseries.py out/demo -o out/demo-plots
 
 # two pytest workers of one numba thread each, one test file each at a time (the machine
 # has 2 cores, and a test on its own keeps one of them busy most of the time); the Slurm

@@ -26,8 +26,9 @@ def _parser():
                    help="override a case-file key (repeatable)")
     r.add_argument("--t-end", type=float, help="simulated end time [s] (overrides time.t_end)")
     r.add_argument("--overwrite", action="store_true", help="replace the run that the output "
-                   "directory holds (its contents are deleted first); without it, a directory "
-                   "that holds a run is refused")
+                   "directory holds (the files parsph wrote there are deleted first; a "
+                   "directory that also holds files parsph did not write is refused); "
+                   "without it, a directory that holds a run is refused")
     rs = sub.add_parser("restart", help="continue a run from its newest intact checkpoint "
                         "(any rank count)")
     rs.add_argument("out", help="output directory of the run")
@@ -36,13 +37,19 @@ def _parser():
                     "time.max_steps, time.wall_budget, output.*, checkpoint.*, parallel.* "
                     "(repeatable)")
     rs.add_argument("--t-end", type=float, help="new simulated end time [s]")
+    rs.add_argument("--accept-changed-inputs", action="store_true", help="continue even "
+                    "though an input file (a motion table) changed since the run read it "
+                    "(its checksum is recorded; without this flag such a restart is "
+                    "refused); the log records it")
     rs.add_argument("--new-timeseries", action="store_true", help="start a new "
                     "timeseries.h5 from the checkpoint on (the old one is kept beside it as "
                     "timeseries.h5.before-step-N): for a time series too damaged to continue")
-    st = sub.add_parser("status", help="how far a run got, from its newest intact "
-                        "checkpoint (checksums verified); exit 0 if it reached its end (or "
-                        "time.max_steps), 1 if it can be continued with `parsph restart`, 2 "
-                        "if there is no intact checkpoint, 3 if it failed (physics stop)")
+    st = sub.add_parser("status", help="how far a run got, from its lock, its newest "
+                        "intact checkpoint (checksums verified), its final state and its "
+                        "log; exit 0 finished, 1 can be continued with `parsph restart`, 2 "
+                        "nothing to continue (no such directory, not a run, no intact "
+                        "checkpoint), 3 failed (physics stop), 4 running now, 5 stopped at "
+                        "time.max_steps before t_end")
     st.add_argument("out")
     st.add_argument("--pieces", action="store_true", help="also list the pieces the run was "
                     "stepped in, from its log.txt: each run or restart, its rank count, "
@@ -163,15 +170,15 @@ def cmd_run(args):
 
 def cmd_restart(args):
     from .simulation import Run
-    Run.restart(args.out, _overrides(args),
-                new_timeseries=args.new_timeseries).run(signals=args.signals)
+    Run.restart(args.out, _overrides(args), new_timeseries=args.new_timeseries,
+                accept_changed_inputs=args.accept_changed_inputs).run(signals=args.signals)
     return 0
 
 
 def cmd_status(args):
-    from .simulation import run_status
+    from .status import STATUS_NOTHING, run_status
     code, line = run_status(args.out)
-    print(line)
+    print(line, file=sys.stderr if code == STATUS_NOTHING else sys.stdout)
     if args.pieces:
         from .runlog import pieces_table, read_pieces
         print()

@@ -12,6 +12,7 @@ import tomllib
 from .config import Case, CaseError, apply_overrides, case_from_dict, case_to_dict
 from .io.checkpoint import list_checkpoints, read_checkpoint
 from .io.state import StateFileError
+from .status import no_checkpoint_reason
 from .stopsignals import (STOP_NAMES, STOP_NONE, STOP_SIGTERM, STOP_SIGUSR1,  # noqa: F401
                           STOP_WALL_BUDGET, StopSignals)
 
@@ -61,8 +62,7 @@ def newest_valid_checkpoint(out_dir, domain, warn):
     or incomplete ones are skipped with `warn(message)`. StateFileError if none."""
     found = list_checkpoints(out_dir)
     if not found:
-        raise StateFileError(f"{out_dir}: no checkpoints in {out_dir}/checkpoints "
-                             f"(was the run started with checkpoints?)")
+        raise StateFileError(f"{out_dir}: {no_checkpoint_reason(out_dir)}")
     for _, path in found:
         try:
             fields, attrs = read_checkpoint(path, domain)

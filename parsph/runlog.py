@@ -25,7 +25,10 @@ _STOPPED = re.compile(r"^stopped on (?P<why>\S+) at t = (?P<t>\S+) s, step (?P<s
 _DONE = re.compile(r"^done: (?:t = (?P<t>[^ ,]+) s|time\.max_steps = \d+ reached at t = "
                    r"(?P<t_max>\S+) s).*?, (?P<steps>\d+) steps in (?P<wall>\S+) s")
 _FAILED = re.compile(r"^FAILED at t = (?P<t>\S+) s, step (?P<step>\d+): (?P<why>.*)")
-_WRITE_STOP = re.compile(r"^STOPPED: (?P<why>.*); the newest checkpoint is")
+# a failed write (logged as "STOPPED: <why>; the newest ..." before it said where)
+_WRITE_STOP = re.compile(r"^STOPPED(?: at t = (?P<t>\S+) s, step (?P<step>\d+))?: (?P<why>.*?)"
+                         r"(?:; (?P<steps>\d+) steps in (?P<wall>\S+) s)?; the newest "
+                         r"checkpoint is")
 #: log lines of a restart that qualify its exactness, and what the table says of them
 _SOFTWARE_REMARKS = {
     "warning: this restart computes with other software": "other software than its "
@@ -96,6 +99,9 @@ def parse_pieces(lines) -> list[Piece]:
             piece.ended = f"failed: {m['why']}"
         elif m := _WRITE_STOP.match(line):
             piece.ended = f"stopped: {m['why']}"
+            if m["step"] is not None:      # where it stopped, not its last progress line
+                piece.t_end, piece.step_end = float(m["t"]), int(m["step"])
+                piece.wall = float(m["wall"])
     return pieces
 
 

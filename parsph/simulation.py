@@ -5,7 +5,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import time as wallclock
 from pathlib import Path
 
@@ -13,20 +12,23 @@ from . import __version__, provenance
 from .case_setup import build_grid, build_motion, build_particles, check_case_inputs
 from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
                      lattice_rounding, to_toml)
+from .counting import carved_by_obstacles
 from .diagnostics import Diagnostics, timeseries_variables
 from .integrator import RunStopped, Solver
-from .io.checkpoint import (CHECKPOINT_DIR, checkpoint_header, checkpoint_name, list_checkpoints,
-                            prune_checkpoints, read_checkpoint, write_checkpoint)
+from .io.checkpoint import (CHECKPOINT_DIR, checkpoint_name, prune_checkpoints,
+                            write_checkpoint)
 from .io.fields import write_fields
 from .io.state import (StateFileError, WriteError, describe_write_error, write_error,
                        write_state, write_text_atomic)
 from .io.timeseries import TimeseriesDamaged, TimeseriesWriter
+from .inputs import changed_inputs, input_checksums
 from .kernels import FLUID
 from .parallel import make_domain
 from .particles import ParticleSet
 from .restart import (STOP_NAMES, STOP_NONE, STOP_WALL_BUDGET, StopSignals,
                       case_from_checkpoint, newest_valid_checkpoint)
-from .rundir import RunDirError, lock_existing_run, prepare_new_run
+from .rundir import RunDirError, lock_existing_run, prepare_new_run, restart_command
+from .status import FINAL_STATE, at_end, end_written, failed_state_name
 from .schemes import scheme_label
 
 
@@ -127,10 +129,6 @@ def on_root(domain, fn, catch=(WriteError, RunDirError, StateFileError, CaseErro
     return result
 
 
-def failed_state_name(step: int) -> str:
-    return f"failed_{int(step):09d}.h5"
-
-
 def build_solver(case: Case, domain=None, checkpoint=None):
     """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
     domain = domain or make_domain()
@@ -174,7 +172,8 @@ class Run:
         self.lock = lock
         check_case_inputs(case, domain.size)
         if resume is None:
-            self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite))
+            self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite,
+                                                                  case.case.name))
         try:
             self._start(case, echo, resume, domain, new_timeseries)
         except BaseException:
@@ -205,6 +204,7 @@ class Run:
         # value on every rank); a rank that differs is named
         stacks = s.domain.allgather(provenance.software_stack())
         self.software = stacks[0]
+        self.inputs = s.domain.allgather(input_checksums(case))[0]
         self.log(f"software: {provenance.describe(self.software)}")
         for line in provenance.rank_differences(stacks):
             self.log(f"warning: {line}")
@@ -224,6 +224,10 @@ class Run:
             self.log(f"{level}: {key} = {given:g} m is not a whole number of particles.dp = "
                      f"{case.particles.dp:g} m; the lattice uses {used:g} m "
                      f"({100 * change:+.2f} %)")
+        carved = carved_by_obstacles(case) if not resume else 0
+        if carved:
+            self.log(f"note: the obstacles overlap the fluid fill and carve {carved} fluid "
+                     f"particles out of it ({n_f} of {n_f + carved} remain)")
         per_rank = s.domain.allgather(int((s.p.kind[own] == FLUID).sum()))
         if s.domain.size > 1:
             self.log(f"fluid particles per rank at t = {s.time:g} s: "
@@ -280,14 +284,18 @@ class Run:
             return TimeseriesWriter(path, variables, attrs, resume_rows=self.rows)
         except TimeseriesDamaged as e:
             raise StateFileError(f"{e}: it cannot be continued at the checkpoint's row "
-                                 f"{self.rows}; continue with `parsph restart {self.out} "
-                                 f"--new-timeseries` (keeps the old file beside the new "
-                                 f"one)") from None
+                                 f"{self.rows}; continue with "
+                                 f"`{restart_command(self.out, '--new-timeseries')}` (keeps "
+                                 f"the old file beside the new one)") from None
 
     @classmethod
-    def restart(cls, out_dir, overrides=(), echo=True, new_timeseries=False):
+    def restart(cls, out_dir, overrides=(), echo=True, new_timeseries=False,
+                accept_changed_inputs=False):
         """Continue the run in `out_dir` from its newest intact checkpoint, on this job's
-        rank count; `overrides` may change only what restart.RESTARTABLE_* allow."""
+        rank count; `overrides` may change only what restart.RESTARTABLE_* allow. A
+        checkpoint at the run's end whose final outputs were not written (a full disk)
+        writes them. An input file whose content changed since the run read it is refused
+        unless `accept_changed_inputs` (then logged)."""
         domain = make_domain()
         lock = on_root(domain, lambda: lock_existing_run(out_dir))
         try:
@@ -300,7 +308,20 @@ class Run:
 
             path, rows, attrs = newest_valid_checkpoint(out_dir, domain, warn)
             _, case = case_from_checkpoint(attrs, overrides, str(Path(out_dir).resolve()))
-            check_restart_end(case, attrs)
+            if check_restart_end(case, attrs, out_dir):
+                warn(f"note: the checkpoint is at the end of the run (t = "
+                     f"{float(attrs['time']):.6f} s, step {int(attrs['step'])}), whose final "
+                     f"outputs were not written: this restart writes them")
+            if "inputs" not in attrs:
+                warn("note: the checkpoint does not record checksums of the run's input "
+                     "files (parsph before input records): they cannot be checked")
+            else:
+                changes = changed_inputs(attrs["inputs"], input_checksums(case))
+                if changes and not accept_changed_inputs:
+                    raise CaseError(f"{changes[0]}; restore it, or continue with it anyway "
+                                    f"(another run than the one started) with "
+                                    f"--accept-changed-inputs")
+                warnings += [f"warning: --accept-changed-inputs: {c}" for c in changes]
             run = cls(case, out_dir, echo=echo, resume=(path, rows, attrs), domain=domain,
                       lock=lock, new_timeseries=new_timeseries)
         except BaseException:
@@ -308,7 +329,10 @@ class Run:
                 lock.release()
             raise
         for msg in warnings:
-            run.log.write_file(msg)
+            if msg.startswith("warning: --accept"):
+                run.log(msg)
+            else:
+                run.log.write_file(msg)
         return run
 
     def write_outputs(self, final=False):
@@ -344,7 +368,7 @@ class Run:
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "dim": s.dim, "label": self.label, "code_version": __version__,
             "case_toml": resolved_case_toml(self.case), "ranks": s.domain.size,
-            "software": self.software,
+            "software": self.software, "inputs": self.inputs,
             "n_migrated": s.domain.n_migrated, "n_rebalances": s.domain.n_rebalances}
 
     def checkpoint_attrs(self):
@@ -354,7 +378,8 @@ class Run:
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "ppe_iterations_total": s.ppe_iterations_total, "dim": s.dim,
             "label": self.label, "code_version": __version__, "ranks": s.domain.size,
-            "software": self.software, "case_toml": to_toml(case_to_dict(self.case)),
+            "software": self.software, "inputs": self.inputs,
+            "case_toml": to_toml(case_to_dict(self.case)),
             "motion": {"prescribed": "positions, velocities and accelerations of the walls "
                        "are functions of time only", "time": s.time},
             "run": {"timeseries_every": self.ts_schedule.every,
@@ -440,7 +465,11 @@ class Run:
             self.write_failure(str(e))
             raise
         except WriteError as e:
-            self.log(f"STOPPED: {e}; the newest checkpoint is {self.last_checkpoint}")
+            s = self.solver
+            steps = s.step_count - self.step0
+            self.log(f"STOPPED at t = {s.time:.6f} s, step {s.step_count}: {e}; {steps} steps "
+                     f"in {wallclock.perf_counter() - self.wall0:.1f} s; the newest checkpoint "
+                     f"is {self.last_checkpoint}; continue with: {restart_command(self.out)}")
             raise
         finally:
             self.close()
@@ -449,6 +478,7 @@ class Run:
         s = self.solver
         t_end = self.case.time.t_end if t_end is None else t_end
         max_steps = self.case.time.max_steps
+        self.step0, self.wall0 = s.step_count, wallclock.perf_counter()   # for a STOPPED line
         self.write_outputs()
         every = self.case.output.progress_every
         start = last = last_ckpt = wallclock.perf_counter()
@@ -484,21 +514,21 @@ class Run:
         if stop != STOP_NONE:
             self.log(f"stopped on {STOP_NAMES[stop]} at t = {s.time:.6f} s, step "
                      f"{s.step_count}: {rate}; checkpoint {self.last_checkpoint}; continue "
-                     f"with: parsph restart {self.out}")
+                     f"with: {restart_command(self.out)}")
             return stop
         if self.case.checkpoint.at_end:
             self.write_checkpoint()
         self.write_outputs(final=True)
         fields, attrs = self.final_state()
-        on_root(s.domain, lambda: write_state(self.out / "final.h5", fields, attrs))
+        on_root(s.domain, lambda: write_state(self.out / FINAL_STATE, fields, attrs))
         ended = (f"t = {s.time:.6f} s" if s.time >= t_end else
                  f"time.max_steps = {max_steps} reached at t = {s.time:.6f} s < t_end = "
-                 f"{t_end:g} s (continue with: parsph restart {self.out} --set "
-                 f"time.max_steps=0)")
+                 f"{t_end:g} s (continue with: "
+                 f"{restart_command(self.out, '--set', 'time.max_steps=0')})")
         self.log(f"done: {ended}, {rate}, "
                  f"{s.n_lost} particles lost, {s.n_dt_min} steps at dt_min, "
                  f"{s.domain.n_migrated} migrations, {s.domain.n_rebalances} re-cuts; "
-                 f"final state {self.out / 'final.h5'}")
+                 f"final state {self.out / FINAL_STATE}")
         return STOP_NONE
 
     def close(self):
@@ -526,17 +556,21 @@ class Run:
                  f"re-cuts)  ETA {format_duration(eta)}")
 
 
-def check_restart_end(case: Case, attrs):
-    """CaseError when a restart would take no step: the checkpoint is at or past the end
-    the (possibly overridden) case asks for."""
+def check_restart_end(case: Case, attrs, out_dir) -> bool:
+    """Whether a restart from a checkpoint (`attrs`) is to write the end outputs only:
+    the checkpoint is at the end the (possibly overridden) case asks for, and the final
+    state of that end is missing. CaseError when it would do nothing at all."""
     t, step = float(attrs["time"]), int(attrs["step"])
     t_end, max_steps = case.time.t_end, case.time.max_steps
+    if not at_end(t_end, max_steps, t, step):
+        return False
+    if not end_written(out_dir, step):
+        return True
     if t_end <= t:
         raise CaseError(f"time.t_end = {t_end:g} s: the checkpoint is at t = {t:.6f} s "
                         f"already; give a later --t-end to continue")
-    if max_steps and max_steps <= step:
-        raise CaseError(f"time.max_steps = {max_steps}: the checkpoint is at step {step} "
-                        f"already; give --set time.max_steps=0 (no limit) or a larger one")
+    raise CaseError(f"time.max_steps = {max_steps}: the checkpoint is at step {step} "
+                    f"already; give --set time.max_steps=0 (no limit) or a larger one")
 
 
 def format_duration(seconds):
@@ -546,53 +580,3 @@ def format_duration(seconds):
     h, rem = divmod(seconds, 3600)
     m, sec = divmod(rem, 60)
     return f"{h}:{m:02d}:{sec:02d}"
-
-
-def failed_states(out_dir):
-    """[(step, path)] of the failed-state files of a run, newest first."""
-    found = [(int(m.group(1)), p) for p in Path(out_dir).glob("failed_*.h5")
-             if (m := re.match(r"^failed_(\d+)\.h5$", p.name))]
-    return sorted(found, reverse=True)
-
-
-STATUS_FINISHED, STATUS_UNFINISHED, STATUS_FAILED = 0, 1, 3
-
-
-def run_status(out_dir):
-    """(exit code, one line) for the run in `out_dir`: STATUS_FINISHED when its newest
-    intact checkpoint is at the end its case asks for (t_end, or time.max_steps: then the
-    line says how to go on), STATUS_UNFINISHED when it can be continued, STATUS_FAILED
-    after a physics stop. A checkpoint counts as intact when it reads back with its
-    checksums, as `restart` reads it. StateFileError when there is neither."""
-    import tomllib
-    from .parallel import SerialDomain
-    newest = None
-    for _, path in list_checkpoints(out_dir):
-        try:
-            _, a = read_checkpoint(path, SerialDomain(None))
-        except StateFileError:
-            continue
-        newest = (path, a)
-        break
-    for step, path in failed_states(out_dir):
-        if newest is not None and newest[1]["step"] > step:
-            break
-        try:
-            a = checkpoint_header(path)
-        except StateFileError:
-            continue
-        return STATUS_FAILED, (f"failed at t = {a['time']:.6f} s, step {a['step']}: "
-                               f"{a.get('failure', 'unknown reason')} (state in {path})")
-    if newest is None:
-        raise StateFileError(f"{out_dir}: no intact checkpoint")
-    path, a = newest
-    tm = tomllib.loads(a["case_toml"]).get("time", {})
-    t_end, max_steps = float(tm.get("t_end", 0.0)), int(tm.get("max_steps", 0))
-    where = f"t = {a['time']:.6f} / {t_end:g} s, step {a['step']}, newest checkpoint {path}"
-    if a["time"] >= t_end:
-        return STATUS_FINISHED, f"finished: {where}"
-    if max_steps and a["step"] >= max_steps:
-        return STATUS_FINISHED, (f"stopped at time.max_steps = {max_steps} before t_end: "
-                                 f"{where}; continue with `parsph restart {out_dir} --set "
-                                 f"time.max_steps=0`")
-    return STATUS_UNFINISHED, f"unfinished: {where}"

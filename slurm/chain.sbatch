@@ -94,7 +94,9 @@ if [ -n "${SLURM_JOB_ID:-}" ]; then
   fi
 fi
 
-status_of() {   # prints `parsph status` line; returns its exit code (0, 1, 2)
+status_of() {   # prints `parsph status` line; returns its exit code (parsph/status.py: 0
+                # finished, 1 can be continued, 2 nothing to continue, 3 failed, 4 running,
+                # 5 stopped at time.max_steps: the end a chain was given, as finished)
   python -m parsph.cli status "$OUT" 2>&1
 }
 
@@ -113,7 +115,7 @@ esac
 if compgen -G "$OUT/checkpoints/ckpt_*.h5" >/dev/null; then
   line=$(status_of); st=$?
   case $st in
-    0) # finished; RESTART_SETS may extend it (time.t_end=...), otherwise nothing to do
+    0|5) # finished; RESTART_SETS may extend it (time.t_end=...), otherwise nothing to do
        [ -n "$RESTART_SETS" ] || { chainlog "$line; nothing to do"; exit 0; } ;;
     1) ;;
     *) stop_chain "$line" ;;
@@ -138,7 +140,7 @@ ran="srun exit $rc after $(( SECONDS - T0 )) s"
 # ---- decide
 line=$(status_of); st=$?
 # finished is finished, whatever srun says (the warning signal may come after the end)
-[ "$st" -ne 0 ] || { chainlog "$line; $ran; chain done"; exit 0; }
+[ "$st" -ne 0 ] && [ "$st" -ne 5 ] || { chainlog "$line; $ran; chain done"; exit 0; }
 [ "$rc" -eq 0 ] || stop_chain "$ran; $line"
 [ "$st" -eq 1 ] || stop_chain "$ran; $line"
 [ "$GOT_TERM" = 0 ] || stop_chain "$line; $ran: not resubmitting; continue with: OUT=$OUT sbatch $CHAIN_SCRIPT"

@@ -7,10 +7,15 @@ Case: runs/demo.toml (SPHERIC Test 10 at dp = 7.5 mm, 1440 fluid + 1568 wall par
 The processes are waited on for as long as they make progress (tests/faults.py), never
 against a wall-clock deadline.
 """
+import hashlib
+import json
 import os
 import re
+import shlex
+import shutil
 import signal
 import socket
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -25,6 +30,7 @@ from parsph.io.checkpoint import checkpoint_header, list_checkpoints, read_check
 from parsph.io.fields import read_index
 from parsph.io.timeseries import room_for_a_row
 from parsph.parallel import SerialDomain
+from parsph.runlog import read_pieces
 
 DEMO = RUNS / "demo.toml"
 QUIET = ["output.progress_every=1e9"]
@@ -135,7 +141,16 @@ def test_a_full_disk_stops_every_rank_cleanly(what, n, small_disk, tmp_path, ref
     assert code == 4, job.stderr()
     line = one_error_line(job, "No space left on device")
     assert re.search(f"parsph: run stopped: cannot write {out}/{victim}: ", line), line
-    assert "STOPPED: cannot write" in (out / "log.txt").read_text()
+    stop = re.search(r"^STOPPED at t = (\S+) s, step (\d+): cannot write ",
+                     (out / "log.txt").read_text(), re.M)
+    assert stop
+    # `status --pieces` ends the piece where it stopped, not at its last progress line
+    piece, = read_pieces(out)
+    assert (piece.step_end, piece.t_end) == (int(stop[2]), float(stop[1]))
+    assert piece.ended.startswith("stopped: cannot write") and piece.wall is not None
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 1
+    assert status.stdout().startswith(f"stopped: disk full at t = {stop[1]} s, step {stop[2]} ")
     # the checkpoint written before is intact, nothing half-written is left
     assert [p for _, p in list_checkpoints(out)] == [first]
     read_checkpoint(first, SerialDomain(None))
@@ -173,7 +188,7 @@ def test_a_directory_that_holds_a_run_is_refused_unless_overwrite(tmp_path):
     assert [s for s, _ in list_checkpoints(out)] == [20]     # the old ones are gone
     assert (out / "log.txt").read_text().count("start:") == 1
     status = Launched(serial_command("status", out), tmp_path, env=serial_env())
-    assert status.wait() == 0 and "step 20," in status.stdout()
+    assert status.wait() == 5 and "step 20," in status.stdout()     # at time.max_steps
 
 
 def test_a_live_run_locks_its_directory(tmp_path):
@@ -269,10 +284,11 @@ def test_a_collapsed_time_step_is_a_physics_stop(tmp_path):
                            *sets(QUIET + ["time.dt_min_coef=0.5", "limits.max_dt_min_steps=5",
                                           "time.cfl=0.1"]))
     assert code == 3, job.stderr()
-    one_error_line(job, "the time step collapsed", "limits.max_dt_min_steps = 5")
+    one_error_line(job, "the time step collapsed", "in 6 steps, more than "
+                   "limits.max_dt_min_steps = 5")
     (path,) = out.glob("failed_*.h5")
-    # raised once at set-up and twice a step (predictor, corrector): the 6th time stops
-    assert checkpoint_header(path)["n_dt_min"] == 6 and path.name == "failed_000000002.h5"
+    # counted once a step (limits.max_dt_min_steps counts steps): the 6th step stops
+    assert checkpoint_header(path)["n_dt_min"] == 6 and path.name == "failed_000000006.h5"
 
 
 # ------------------------------------------------------------------------------------------
@@ -351,7 +367,7 @@ def test_status_verifies_checksums(stopped_run, tmp_path):
     newest, older = [p for _, p in list_checkpoints(out)]
     flip_a_bit(newest)
     status = Launched(serial_command("status", out), tmp_path, env=serial_env())
-    assert status.wait() == 1
+    assert status.wait() == 5                # its final.h5 is intact: at time.max_steps
     assert f"newest checkpoint {older}" in status.stdout()
     flip_a_bit(older)
     status = Launched(serial_command("status", out), tmp_path, env=serial_env())
@@ -463,7 +479,7 @@ def test_max_steps_is_not_called_finished_and_a_past_t_end_is_refused(tmp_path):
                            *sets(QUIET + ["time.max_steps=30"]))
     assert code == 0, job.stderr()
     status = Launched(serial_command("status", out), tmp_path, env=serial_env())
-    assert status.wait() == 0
+    assert status.wait() == 5      # not 0: it can be continued (issue 39, item 7)
     assert status.stdout().startswith("stopped at time.max_steps = 30 before t_end")
     assert f"parsph restart {out} --set time.max_steps=0" in status.stdout()
     for args, key in ((["--t-end", "0.001"], "time.t_end"),
@@ -492,3 +508,271 @@ def test_the_final_snapshot_is_written_once(tmp_path):
     assert len(times) == 3 and np.all(np.diff(times) > 0), times
     xmf = (out / "fields" / "fields.xmf").read_text()
     assert xmf.count("xi:include") == 3
+
+
+# ------------------------------------------------------------------------------------------
+# 9. issue 39: --overwrite never deletes a user's file, a full disk at the end stays
+#    resumable, a changed input is refused on restart, status says what is going on
+# ------------------------------------------------------------------------------------------
+
+def tree(root):
+    """{relative path: bytes (files) or None (directories, links)} of everything below."""
+    return {str(p.relative_to(root)): (p.read_bytes() if p.is_file() and not p.is_symlink()
+                                       else None) for p in sorted(Path(root).rglob("*"))}
+
+
+def users_files(d):
+    """A user's files in d: a log.txt of their own (one of the names a run writes), a
+    thesis beside it and a paper below."""
+    (d / "papers").mkdir(parents=True)
+    (d / "log.txt").write_text("my lab notes\n")
+    (d / "thesis.tex").write_text("\\chapter{Sloshing}\n")
+    (d / "papers" / "a.pdf").write_bytes(b"%PDF-1.4 ...")
+
+
+@pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
+def test_a_directory_of_the_users_files_is_refused_and_left_alone(overwrite, tmp_path):
+    d = tmp_path / "d"
+    users_files(d)
+    before = tree(d)
+    code, job = run_to_end(1, tmp_path, d / "x", "run", DEMO, "-o", d, *overwrite,
+                           *sets(QUIET + ["time.max_steps=3"]))
+    assert code == 2
+    one_error_line(job, "files that parsph did not write", "log.txt", "papers/",
+                   "thesis.tex", "not a parsph run directory")
+    assert tree(d) == before        # not a byte changed, not even a lock file added
+    # restart and status: not a run, nothing left behind either
+    code, job = run_to_end(1, tmp_path, d / "x", "restart", d)
+    assert code == 2
+    one_error_line(job, "not a parsph run directory")
+    status = Launched(serial_command("status", d), tmp_path, env=serial_env())
+    assert status.wait() == 2 and "not a parsph run directory" in status.stderr()
+    assert tree(d) == before
+
+
+@pytest.fixture
+def small_run(tmp_path):
+    """runs/demo.toml for 20 steps into tmp_path/out (a run directory with a checkpoint,
+    a snapshot, a time series and a final state)."""
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=20"]))
+    assert code == 0, job.stderr()
+    return out
+
+
+def test_overwrite_refuses_a_run_directory_with_foreign_files_beside_and_below(small_run,
+                                                                              tmp_path):
+    out = small_run
+    marker = json.loads((out / ".parsph-run").read_text())
+    assert marker["format"] == "parsph-run-directory" and marker["case"] == "demo"
+    (out / "notes.txt").write_text("what I saw")                   # beside
+    (out / "checkpoints" / "keep.txt").write_text("keep me")       # below
+    (out / "fields" / "mine").mkdir()
+    (out / "fields" / "mine" / "view.pvsm").write_text("<ParaView/>")
+    (out / "scratch").symlink_to(tmp_path)          # a link: parsph removes no link
+    before = tree(out)
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--overwrite",
+                           *sets(QUIET + ["time.max_steps=10"]))
+    assert code == 2
+    one_error_line(job, "holds a run and files that parsph did not write",
+                   "checkpoints/keep.txt", "fields/mine/", "notes.txt", "scratch")
+    assert tree(out) == before
+    # without them --overwrite replaces the run, and only parsph's files were there
+    for p in ("notes.txt", "checkpoints/keep.txt", "fields/mine/view.pvsm", "scratch"):
+        (out / p).unlink()
+    (out / "fields" / "mine").rmdir()
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out, "--overwrite",
+                           *sets(QUIET + ["time.max_steps=10"]))
+    assert code == 0, job.stderr()
+    assert [s for s, _ in list_checkpoints(out)] == [10]
+    assert json.loads((out / ".parsph-run").read_text())["run_id"] != marker["run_id"]
+
+
+def test_clear_run_removes_only_parsphs_files(small_run):
+    """Even called on a directory with foreign files (the CLI refuses those first)."""
+    from parsph.rundir import clear_run, scan
+    out = small_run
+    (out / "notes.txt").write_text("mine")
+    (out / "fields" / "fields_000000.h5.orig").write_text("my copy")
+    (out / "checkpoints" / "old").mkdir()
+    own, foreign = scan(out)
+    assert foreign == ["checkpoints/old/", "fields/fields_000000.h5.orig", "notes.txt"]
+    removed = clear_run(out)
+    # the folders stay: they hold the user's files
+    assert set(removed) == set(own) - {".parsph.lock", "checkpoints/", "fields/"}
+    left = sorted(str(p.relative_to(out)) for p in out.rglob("*"))
+    assert left == [".parsph.lock", "checkpoints", "checkpoints/old", "fields",
+                    "fields/fields_000000.h5.orig", "notes.txt"]
+
+
+def test_a_slurm_chains_log_alone_does_not_make_a_directory_foreign(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "chain.log").write_text("job 1 (resubmission 0/200): starting\n")
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=3"]))
+    assert code == 0, job.stderr()
+    assert (out / "chain.log").read_text().startswith("job 1")
+
+
+# the end of a run on a full disk: the at-end checkpoint fits, its final state does not
+END_FULL = ["checkpoint.keep=1", "checkpoint.every_sim_time=0.02", "output.fields_every=0.0"]
+END_T = "0.1"
+
+
+def test_a_full_disk_at_the_end_stays_resumable(small_disk, tmp_path):
+    # the uninterrupted run, on a file system like the one that fills (tmpfs rounds
+    # files up to whole pages): what it holds at the end
+    ref_disk = mount_tmpfs(tmp_path / "ref-disk", "16m")
+    try:
+        empty = used_bytes(ref_disk)
+        ref = ref_disk / "ref"
+        code, job = run_to_end(3, tmp_path, ref, "run", DEMO, "-o", ref, "--t-end", END_T,
+                               *sets(QUIET + END_FULL))
+        assert code == 0, job.stderr()
+        used_end = used_bytes(ref_disk) - empty
+        (ckpt_step, ckpt), = list_checkpoints(ref)
+        (snapshot,) = [os.path.getsize(p) for p in (ref / "fields").glob("fields_*.h5")]
+        final = os.path.getsize(ref / "final.h5")
+        # just before its final outputs, the disk holds all but the final snapshot and
+        # final.h5, and while the at-end checkpoint is written, the one before it too:
+        # room for the run between used_end - snapshot - final + checkpoint and used_end
+        margin = (snapshot + final - os.path.getsize(ckpt)) // 2
+        assert margin > 64 * 1024, (snapshot, final, os.path.getsize(ckpt))
+        _full_disk_at_the_end(small_disk, tmp_path, ref, used_end - margin, ckpt_step)
+    finally:
+        umount(ref_disk)
+
+
+def used_bytes(path):
+    st = os.statvfs(path)
+    return (st.f_blocks - st.f_bfree) * st.f_frsize
+
+
+def _full_disk_at_the_end(small_disk, tmp_path, ref, room, ckpt_step):
+    out = small_disk / "out"
+    fill(small_disk, room)
+    code, job = run_to_end(3, tmp_path, out, "run", DEMO, "-o", out, "--t-end", END_T,
+                           *sets(QUIET + END_FULL))
+    assert code == 4, job.stderr()
+    one_error_line(job, f"cannot write {out}/final.h5: No space left on device")
+    assert not (out / "final.h5").exists()
+    (step, _), = list_checkpoints(out)
+    assert step == ckpt_step                           # the at-end checkpoint is there
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 1                           # not "finished"
+    assert status.stdout().startswith("stopped: disk full (cannot write ")
+    assert "before its final state was written" in status.stdout()
+    (small_disk / "filler").unlink()
+    code, job = run_to_end(3, tmp_path, out, "restart", out)
+    assert code == 0, job.stderr()
+    assert "this restart writes them" in (out / "log.txt").read_text()
+    assert_identical(ref, out)
+    assert_timeseries_match(ref, out)
+    assert [e["time"] for e in read_index(out)] == [e["time"] for e in read_index(ref)]
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 0 and status.stdout().startswith("finished: ")
+
+
+def test_a_changed_input_file_is_refused_on_restart(tmp_path):
+    table = tmp_path / "roll.dat"
+    shutil.copy(RUNS / "data" / "SPHERIC10_roll_motion.dat", table)
+    out = tmp_path / "out"
+    case = QUIET + [f'motion.roll_table.file="{table}"']
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(case + ["time.max_steps=20"]))
+    assert code == 0, job.stderr()
+    recorded = h5py.File(out / "final.h5").attrs["inputs_json"]
+    assert hashlib.sha256(table.read_bytes()).hexdigest() in recorded
+    original = table.read_bytes()
+    lines = original.decode().splitlines(keepends=True)
+    edited = next(i for i, l in enumerate(lines) if l.strip() and l.split()[0][0].isdigit())
+    cols = lines[edited].split()
+    lines[edited] = " ".join([cols[0], str(float(cols[1]) + 0.5), *cols[2:]]) + "\n"
+    table.write_text("".join(lines))
+    log_before = (out / "log.txt").read_text()
+    code, job = run_to_end(1, tmp_path, out, "restart", out,
+                           *sets(["time.max_steps=30"]))
+    assert code == 2
+    one_error_line(job, "motion.roll_table.file", str(table), "has changed since the run "
+                   "read it", "--accept-changed-inputs")
+    assert (out / "log.txt").read_text() == log_before       # refused before it began
+    code, job = run_to_end(1, tmp_path, out, "restart", out, "--accept-changed-inputs",
+                           *sets(["time.max_steps=30"]))
+    assert code == 0, job.stderr()
+    assert "warning: --accept-changed-inputs: motion.roll_table.file" in \
+        (out / "log.txt").read_text()
+    # the new record is the file as it is now: restored, it is a change again
+    table.write_bytes(original)
+    code, job = run_to_end(1, tmp_path, out, "restart", out, *sets(["time.max_steps=40"]))
+    assert code == 2
+    one_error_line(job, "motion.roll_table.file", "has changed")
+
+
+def test_status_of_a_live_run_a_missing_directory_and_a_killed_start(tmp_path):
+    missing = Launched(serial_command("status", tmp_path / "nowhere"), tmp_path,
+                       env=serial_env())
+    assert missing.wait() == 2 and "no such directory" in missing.stderr()
+    out = tmp_path / "out"
+    live = launch(1, tmp_path, out, "run", DEMO, "-o", out, "--t-end", "100",
+                  *sets(["output.progress_every=0.5", "checkpoint.every_sim_time=0"]))
+    try:
+        live.wait_for_log("ETA")
+        status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+        assert status.wait() == 4
+        line = status.stdout()
+        assert line.startswith(f"running: pid {live.proc.pid} on host "
+                               f"{socket.gethostname()}, parsph run since "), line
+        assert re.search(r", at t = \S+ s, step \d+ by its log$", line.strip()), line
+    finally:
+        live.kill()                        # kill -9, before any checkpoint
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 2
+    assert "killed (or its log stopped)" in status.stderr()
+    assert "before its first checkpoint" in status.stderr()
+    code, job = run_to_end(1, tmp_path, out, "restart", out)
+    assert code == 2
+    one_error_line(job, "before its first checkpoint", f"parsph run CASE -o {out} "
+                   "--overwrite")
+
+
+def test_continue_hints_are_shell_quoted(tmp_path):
+    out = tmp_path / "a run's dir"
+    code, job = run_to_end(1, tmp_path, out, "run", DEMO, "-o", out,
+                           *sets(QUIET + ["time.max_steps=5"]))
+    assert code == 0, job.stderr()
+    done = next(l for l in (out / "log.txt").read_text().splitlines()
+                if l.startswith("done:"))
+    hint = re.search(r"continue with: (.*?)\), ", done)[1]
+    assert shlex.split(hint) == ["parsph", "restart", str(out), "--set", "time.max_steps=0"]
+    status = Launched(serial_command("status", out), tmp_path, env=serial_env())
+    assert status.wait() == 5
+    hint = re.search(r"continue with `(.*)`", status.stdout())[1]
+    assert shlex.split(hint) == ["parsph", "restart", str(out), "--set", "time.max_steps=0"]
+
+
+def test_an_obstacle_carving_the_fluid_is_reported_in_the_log(tmp_path):
+    """The 3-D dam break with its fluid column widened into the obstacle: the log names how
+    many fluid particles the obstacle removed, the difference of the fills with and
+    without it."""
+    import dataclasses
+    from parsph.case_setup import tank_geometry
+    overrides = ["particles.dp=0.08", "fluid.column_width=2.5", "time.max_steps=1"]
+    case = load_case(RUNS / "dambreak3d.toml", overrides)
+    n_with = len(tank_geometry(case)[2])
+    n_without = len(tank_geometry(dataclasses.replace(case, obstacles=()))[2])
+    assert n_without > n_with
+    out = tmp_path / "out"
+    code, job = run_to_end(1, tmp_path, out, "run", RUNS / "dambreak3d.toml", "-o", out,
+                           *sets(overrides))
+    assert code == 0, job.stderr()
+    assert (f"note: the obstacles overlap the fluid fill and carve {n_without - n_with} fluid "
+            f"particles out of it ({n_with} of {n_without} remain)") in \
+        (out / "log.txt").read_text()
+    # the column of the case as given does not reach the obstacle: no such line
+    out2 = tmp_path / "out2"
+    code, job = run_to_end(1, tmp_path, out2, "run", RUNS / "dambreak3d.toml", "-o", out2,
+                           *sets(overrides[:1] + overrides[2:]))
+    assert code == 0, job.stderr()
+    assert "carve" not in (out2 / "log.txt").read_text()

@@ -243,7 +243,8 @@ def run_chain(out, sets):
 
     why = chain.why
     status = parsph("status", chain.out)
-    assert status.returncode == 0, f"parsph status: {status.stdout}{status.stderr}\n{why}"
+    # 5: stopped at the time.max_steps the chain was given as its end, before t_end
+    assert status.returncode == 5, f"parsph status: {status.stdout}{status.stderr}\n{why}"
     assert chain.lines and chain.counts == list(range(len(chain.lines))), why   # one per job
     assert "chain done" in chain.lines[-1] and "CHAIN STOPPED" not in chain.log, why
     assert all("unfinished" in l and "resubmitted as job" in l for l in chain.lines[:-1]), why

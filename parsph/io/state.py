@@ -370,6 +370,14 @@ def read_state(path, fields: Iterable[str] | None = None) -> tuple[dict[str, np.
     return arrays, attrs
 
 
+def state_header(path) -> dict:
+    """The caller's attributes of a complete state file, without reading its fields
+    (StateFileError if it is missing, not a state file or incomplete)."""
+    with _open_h5(path) as f:
+        _check_format(f, path, FORMAT, FORMAT_VERSION, need_complete=True)
+        return decode_attrs(f.attrs, skip=RESERVED_ATTRS, path=path)
+
+
 # --------------------------------------------------------------------------------------
 # comparing state files
 # --------------------------------------------------------------------------------------
