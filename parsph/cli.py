@@ -71,32 +71,54 @@ def _parser():
 
 
 def cmd_info(args):
+    import numba
+    import numpy as np
+
     from .case_setup import (build_grid, build_motion, initial_cells, plan_layout,
                              tank_geometry)
     from .config import lattice_rounding
+    from .counting import count_particles
     from .kernels.wendland import kernel_constants
+    from .memory_model import available, estimate, format_bytes, shortfall
     from .schemes import active_schemes, scheme_label
     from .simulation import resolved_case_toml
     if args.ranks is not None and args.ranks < 1:
         raise CaseError(f"--ranks {args.ranks}: at least 1")
     case = load_case(args.case, args.set)
     d = derive(case)
-    walls, _, fluid = tank_geometry(case)
-    motion = build_motion(case)
-    import numpy as np
-    grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
-    layout = None
-    if args.ranks is not None:    # (before any output: a rank count that fails prints none)
-        layout = plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls),
-                             args.ranks)
+    counts = count_particles(case)       # (no particle is built for the counts)
+    ranks, threads = args.ranks or 1, numba.get_num_threads()
+    est = estimate(case, counts, ranks, threads)
+    avail = available(ranks)
+    verdict = shortfall(case, counts, est, avail)
+    # the cell grid and the decomposition are found from the particles' positions: built
+    # only when the whole case fits this machine once (as one rank of a run builds it)
+    one, here = estimate(case, counts, 1, threads), available(1)
+    unbuildable = (f"{format_bytes(one.setup)}, this machine has "
+                   f"{format_bytes(here.resident)} ({here.source})"
+                   if one.setup > here.resident else
+                   f"{format_bytes(one.setup_vm)} of address space, this process may have "
+                   f"{format_bytes(here.address)} (RLIMIT_AS)"
+                   if here.address is not None and one.setup_vm > here.address else None)
+    grid = layout = None
+    if unbuildable is None:
+        walls, _, fluid = tank_geometry(case)
+        motion = build_motion(case)
+        grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
+        if args.ranks is not None:    # (before any output: a rank count that fails prints none)
+            layout = plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls),
+                                 args.ranks)
+        del walls, fluid
     print(resolved_case_toml(case))
-    n = len(fluid) + len(walls)
+    n = counts.total
     dt_est = d.dt_sound
     steps = case.time.t_end / dt_est
     print(f"# scheme: {scheme_label(case)}")
     for sch in active_schemes(case):
         print(f"#   {sch.label} (docs/theory.md {sch.theory}): " + "; ".join(sch.acts))
-    print(f"# particles: {len(fluid)} fluid + {len(walls)} wall = {n}")
+    print(f"# particles: {counts.fluid} fluid + {counts.wall} wall = {n}")
+    if counts.carved:
+        print(f"# obstacles carve {counts.carved} fluid lattice points out of the fill")
     print(f"# dimension: {d.dim}-D; kernel a_D = {kernel_constants(d.h, d.dim)[0]:.6g} "
           f"1/m^{d.dim}, particle volume dp^{d.dim}, interior <div r> = {d.dim}, "
           f"free-surface thresholds <div r>: splash < {d.posdiv_splash:g} (with under 0.4 "
@@ -106,15 +128,31 @@ def cmd_info(args):
         print(f"# {key} = {given:g} m is not a whole number of particles.dp = "
               f"{case.particles.dp:g} m: the lattice uses {used:g} m "
               f"({100 * (used - given) / given:+.2f} %)")
-    volume = len(fluid) * case.particles.dp ** d.dim
+    volume = counts.fluid * case.particles.dp ** d.dim
     print(f"# fluid filled: depth {d.filled_depth:g} m (fluid.depth = {case.fluid.depth:g} m "
           f"on the lattice), volume {volume:.6g} m^{d.dim}"
           + (" (per metre of span)" if d.dim == 2 else ""))
-    print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m from "
-          f"({', '.join(f'{v:g}' for v in grid.origin)})")
+    if grid is not None:
+        print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m "
+              f"from ({', '.join(f'{v:g}' for v in grid.origin)})")
+    else:
+        print(f"# cell grid{' and decomposition' if args.ranks else ''}: not computed (they "
+              f"are found from the particles' positions; building them needs about "
+              f"{unbuildable})")
     print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
           f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
     print(f"# estimated work: {steps * n:.3g} particle-steps")
+    where = f", assuming all {ranks} ranks on this machine" if ranks > 1 else ""
+    print(f"# memory per rank on {ranks} rank{'s' if ranks > 1 else ''} (estimated from the "
+          f"counts, docs/performance.md; every rank builds the whole case at set-up): "
+          f"set-up {format_bytes(est.setup)}, stepping {format_bytes(est.stepping)}; "
+          f"address space {format_bytes(est.setup_vm)} / {format_bytes(est.stepping_vm)} "
+          f"with {threads} numba thread{'s' if threads > 1 else ''}")
+    limit = "unlimited" if avail.address is None else \
+        f"{format_bytes(avail.address)} (RLIMIT_AS)"
+    print(f"# memory available per rank: {format_bytes(avail.resident)} ({avail.source}"
+          f"{where}), address space {limit}: "
+          + ("fits" if verdict is None else f"does not fit: {verdict}"))
     if layout is not None:
         print_layout(case, grid, *layout)
     return 0

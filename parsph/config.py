@@ -8,6 +8,7 @@ are all generated from it.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import re
 import tomllib
@@ -27,6 +28,32 @@ def _key(default, unit="", doc="", choices=None, minimum=None, positive=False, l
                                                 length=length))
 
 
+# Probe and gauge names become the HDF5 datasets pressure_<name> / elevation_<name> of the
+# time series and may become file names (analysis scripts): a '/' would make an HDF5 group,
+# other characters break file names or command lines. NAME_RULE says NAME_PATTERN in words.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
+NAME_MAX_LENGTH = 64
+NAME_RULE = (f"allowed: ASCII letters, digits, `_`, `-` and `.`, not starting with `-` or "
+             f"`.`, at most {NAME_MAX_LENGTH} characters, unique among the probes and gauges")
+
+# Smallest h/dp. The kernel sum of the initial lattice, sum_j W_ij dp^D (lattice_kernel_sum;
+# 1 for an exact quadrature of the kernel), is what rhoref and every kernel-sum density (VCS,
+# the diagnostics) are made of. For hdp in [1, 3] it is within 3.8 % of 1 in 2-D (3.4 % in
+# 3-D), the largest at hdp = 1; below 1 it grows fast as the support 2h loses neighbours:
+# 2-D 1.058 at 0.9, 1.254 at 0.7, 2.228 at 0.5 (no neighbour left), 3-D 1.066, 1.406,
+# 3.342 (docs/theory.md §1, the table computed by lattice_kernel_sum).
+HDP_MIN = 1.0
+
+# Largest time.cfl: the stability bound of the time step, measured (docs/theory.md §10.1,
+# the table) by `parsph run CASE -o OUT --t-end T --set time.cfl=C [--set particles.hdp=H]`
+# as the run's mean <div u> rms (divu_rms) over that of cfl = 0.2. δR-SPH: 1.00 at cfl 0.8
+# in the 2-D hydrostatic tank (runs/hydrostatic.toml, 2 s) at hdp 1, 1.5 and 2, in the 3-D
+# one (hdp 1.5, 0.6 s) and in runs/demo.toml (2 s); 35 at 0.82 (hdp 1.5), 63 at 0.85 (hdp
+# 2), 48 at 0.85 (demo), 36 at 0.9 (3-D, 0.3 s); at 2 the demo loses 1.4 % of its
+# particles in 16 steps. All schemes on (demo): 0.96 at 0.8, 1.4 at 0.9, 51 at 1.
+CFL_MAX = 0.8
+
+
 # ---------------------------------------------------------------------------------------
 # Schema. Each section is a frozen dataclass; every field's metadata documents the key.
 # ---------------------------------------------------------------------------------------
@@ -40,8 +67,10 @@ class CaseSection:
 @dataclass(frozen=True)
 class TimeSection:
     t_end: float = _key(1.0, "s", "Simulated end time.", positive=True)
-    cfl: float = _key(0.2, "-", "CFL coefficient of the variable time step (docs/theory.md §10.1).",
-                      positive=True)
+    cfl: float = _key(0.2, "-", f"CFL coefficient of the variable time step (docs/theory.md "
+                      f"§10.1); at most {CFL_MAX:g}, the measured stability bound: above it "
+                      f"acoustic noise grows within a few hundred steps and the particles "
+                      f"scatter.", positive=True)
     dt_min_coef: float = _key(0.05, "-", "Smallest allowed dt as a fraction of h/c0; a smaller "
                               "CFL dt is raised to it and counted.", positive=True)
     max_steps: int = _key(0, "-", "Stop after this many steps (0 = no limit).", minimum=0)
@@ -98,7 +127,10 @@ class PhysicsSection:
 @dataclass(frozen=True)
 class ParticlesSection:
     dp: float = _key(0.004, "m", "Initial particle spacing.", positive=True)
-    hdp: float = _key(2.0, "-", "Smoothing length over spacing, h = hdp * dp.", positive=True)
+    hdp: float = _key(2.0, "-", f"Smoothing length over spacing, h = hdp * dp; at least "
+                      f"{HDP_MIN:g}: below, the kernel sum of the initial lattice, and with "
+                      f"it rhoref, departs fast from 1 (2-D: 1.038 at hdp = 1, 1.058 at 0.9, "
+                      f"2.228 at 0.5; docs/theory.md §1).", positive=True)
 
 
 @dataclass(frozen=True)
@@ -269,6 +301,14 @@ class LimitsSection:
                                  "(0 = never stop for it).", minimum=0)
     domain_margin: float = _key(0.05, "m", "Margin of the simulation domain around the swept "
                                 "tank; particles leaving the domain are removed.", minimum=0.0)
+    check_memory: bool = _key(True, "-", "Before anything is built, `parsph run` and "
+                              "`restart` estimate the peak memory per rank from the "
+                              "particle counts (parsph/memory_model.py, "
+                              "docs/performance.md) and refuse (exit 2) a case that would "
+                              "not fit the memory this node has for each rank "
+                              "(MemAvailable, a cgroup limit, `ulimit -v`); false skips "
+                              "the check, for a user who knows the estimate is wrong for "
+                              "the machine.")
 
 
 @dataclass(frozen=True)
@@ -286,7 +326,8 @@ class ParallelSection:
 
 @dataclass(frozen=True)
 class ProbeSection:
-    name: str = _key("probe", "-", "Name; the time series gets `pressure_<name>`.")
+    name: str = _key("probe", "-", f"Name; the time series gets `pressure_<name>`; "
+                     f"{NAME_RULE}.")
     x: float = _key(0.0, "m", "Tank-frame x of the pressure probe.")
     y: float = _key(float("nan"), "m", "3-D: tank-frame y of the pressure probe (default: the "
                     "middle of the tank's breadth).")
@@ -309,7 +350,8 @@ class ProbeSection:
 
 @dataclass(frozen=True)
 class GaugeSection:
-    name: str = _key("gauge", "-", "Name; the time series gets `elevation_<name>`.")
+    name: str = _key("gauge", "-", f"Name; the time series gets `elevation_<name>`; "
+                     f"{NAME_RULE}.")
     x: float = _key(0.0, "m", "Tank-frame x of the vertical line along which the free-surface "
                     "elevation (tank-frame z) is measured.")
     y: float = _key(float("nan"), "m", "3-D: tank-frame y of that line (default: the middle of "
@@ -446,11 +488,10 @@ def case_from_dict(raw: dict, source_dir: str = ".") -> Case:
     if math.isnan(case.tank.x_left):   # default: centred on x = 0, written out explicitly
         case = dataclasses.replace(case, tank=dataclasses.replace(
             case.tank, x_left=-0.5 * case.tank.length))
+    _check_text(case)
     case = _resolve_dimension(case, raw)
-    names = [p.name for p in case.probes] + [g.name for g in case.gauges]
-    if len(set(names)) != len(names):
-        raise CaseError("probes/gauges: names must be unique")
     _check_inside_tank(case)
+    _check_outside_obstacles(case)
     derive(case)  # validates the combination of keys
     return case
 
@@ -483,6 +524,18 @@ def _resolve_dimension(case: Case, raw: dict) -> Case:
             raise CaseError(f"{path}: expected {dim} numbers for a {dim}-D case "
                             f"(tank.shape = {tk.shape!r}), got {list(value)}")
     if dim == 2:
+        # a 2-D tank has no breadth: these keys would be ignored. A resolved case
+        # (OUT/run.toml, a checkpoint's) lists every key, these at their 2-D values, which
+        # are therefore accepted.
+        if given("tank", "breadth") and tk.breadth != TankSection.breadth:
+            raise CaseError(f"tank.breadth = {tk.breadth:g} m: tank.shape = {tk.shape!r} is "
+                            f"2-D (x-z plane) and has no breadth (use 'box' or 'cylinder' "
+                            f"for a 3-D tank)")
+        if given("tank", "y_front") and not (math.isnan(tk.y_front)
+                                             or tk.y_front == -0.5 * tk.breadth):
+            raise CaseError(f"tank.y_front = {tk.y_front:g} m: tank.shape = {tk.shape!r} is "
+                            f"2-D (x-z plane) and has no front wall (use 'box' or "
+                            f"'cylinder' for a 3-D tank)")
         for key in MOTION_3D_ONLY:
             sec = getattr(m, key)
             if getattr(sec, "file", "") or getattr(sec, "amplitude", 0.0):
@@ -563,6 +616,74 @@ def _check_inside_tank(case: Case) -> None:
                             f"(x in [{x_lo:g}, {x_hi:g}] m{', ' + y_text[:-2] if three else ''})")
 
 
+def _strings(node, path=""):
+    """(key path, value) of every string of a case_to_dict tree, e.g. ('probes[2].name', ..)."""
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _strings(v, f"{path}.{k}" if path else k)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            yield from _strings(v, f"{path}[{i}]")
+    elif isinstance(node, str):
+        yield path, node
+
+
+def _check_text(case: Case) -> None:
+    """The strings of a case end up in OUT/run.toml, the log and HDF5 attributes: each must
+    be UTF-8 text (a --set value or a path from the command line may carry undecodable
+    bytes, which Python keeps as surrogates and no UTF-8 file can hold); the case name one
+    line of printable text (it opens the log's start line, which `parsph status --pieces`
+    parses line by line); the probe and gauge names as NAME_RULE says (dataset names)."""
+    for path, value in _strings(case_to_dict(case)):
+        try:
+            data = value.encode("utf-8", "surrogateescape")
+        except UnicodeEncodeError as e:
+            raise CaseError(f"{path}: not UTF-8 text (character {e.start})") from None
+        why = not_utf8(data)
+        if why:
+            raise CaseError(f"{path}: {why}")
+    if not case.case.name.isprintable():
+        raise CaseError(f"case.name = {case.case.name!r}: must be one line of printable "
+                        f"characters (it heads the log's start line)")
+    seen = {}
+    for section in ("probes", "gauges"):
+        for i, item in enumerate(getattr(case, section)):
+            key = f"{section}[{i}].name"
+            if not (NAME_PATTERN.fullmatch(item.name) and len(item.name) <= NAME_MAX_LENGTH):
+                raise CaseError(f"{key} = {item.name!r}: not a valid name; it becomes an HDF5 "
+                                f"dataset name in the time series ({NAME_RULE})")
+            if item.name in seen:
+                raise CaseError(f"{key} = {item.name!r}: the name of {seen[item.name]} "
+                                f"already; probe and gauge names must be unique")
+            seen[item.name] = key
+
+
+def _check_outside_obstacles(case: Case) -> None:
+    """No probe inside an obstacle's body: there the pressure field is the wall particles'
+    (or nothing, in a hollow obstacle), not the liquid's, and the probe reads 0 Pa. A probe
+    on a face, where a sensor sits, is allowed: "inside" is deeper than half a spacing
+    below every liquid face of the box as given (its first wall layer lies dp/2 inside the
+    surface, and where a side is not a whole number of dp the lattice moves it by up to
+    dp/2). A resting obstacle's bottom face is no liquid face (the floor)."""
+    if not case.obstacles:
+        return
+    from .case_setup import tank_bottom     # (case_setup imports this module)
+    margin = 0.5 * case.particles.dp
+    floor = tank_bottom(case)
+    for i, pr in enumerate(case.probes):
+        point = (pr.x, pr.y, pr.z)
+        for j, ob in enumerate(case.obstacles):
+            resting = abs(ob.lo[2] - floor) <= 1e-9 * case.particles.dp
+            below = math.inf if resting else point[2] - ob.lo[2]
+            depth = min(below, *(p - l for p, l in zip(point[:2], ob.lo[:2])),
+                        *(h - p for p, h in zip(point, ob.hi)))
+            if depth > margin:
+                raise CaseError(f"probes[{i}] ({pr.name}): ({pr.x:g}, {pr.y:g}, {pr.z:g}) m "
+                                f"is inside obstacles[{j}] ({ob.name}), {depth:.3g} m from its "
+                                f"nearest liquid face (more than dp/2 = {margin:g} m): a probe "
+                                f"in the solid reads 0 Pa; put it on a face or in the liquid")
+
+
 class BareWord(str):
     """An override value that is not valid TOML (`--set scheme.divergence=vem`): taken as
     a string only by string keys."""
@@ -604,12 +725,34 @@ def _deepcopy(d):
     return d
 
 
+def not_utf8(data: bytes) -> str:
+    """'' if `data` is UTF-8 text, else why not, naming the first bad byte."""
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        return f"not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start})"
+    return ""
+
+
+def read_utf8(path) -> str:
+    """The text of a file the user gives (case file, motion table); CaseError naming the
+    file if it cannot be read or is not UTF-8 (TOML is UTF-8 by definition)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise CaseError(f"{path}: cannot read it ({e.strerror})") from None
+    why = not_utf8(data)
+    if why:
+        raise CaseError(f"{path}: {why}")
+    return data.decode("utf-8")
+
+
 def read_case_raw(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CaseError(f"{path}: case file not found")
     try:
-        return tomllib.loads(path.read_text())
+        return tomllib.loads(read_utf8(path))
     except tomllib.TOMLDecodeError as e:
         raise CaseError(f"{path}: not valid TOML ({e})") from None
 
@@ -692,6 +835,20 @@ def derive(case: Case) -> Derived:
     g_abs = math.hypot(*ph.gravity)
     fill_depth = case.fluid.depth
     dim = case_dim(case)
+    if p.hdp < HDP_MIN:
+        ksum, neighbours = lattice_kernel_sum(p.hdp, dim)
+        at_min = lattice_kernel_sum(HDP_MIN, dim)[0]
+        raise CaseError(f"particles.hdp = {p.hdp:g}: below {HDP_MIN:g} the kernel sum of the "
+                        f"initial lattice departs fast from 1 (here {ksum:.4g}, {neighbours} "
+                        f"neighbours within 2h on the {dim}-D lattice; {at_min:.4g} at hdp = "
+                        f"{HDP_MIN:g}), so the reference density rhoref would be about "
+                        f"{ksum * ph.rho0:.0f} kg/m^3 for physics.rho0 = {ph.rho0:g}; use "
+                        f"hdp >= {HDP_MIN:g} (docs/theory.md §1)")
+    if case.time.cfl > CFL_MAX:
+        raise CaseError(f"time.cfl = {case.time.cfl:g}: above {CFL_MAX:g}, the measured "
+                        f"stability bound of the time step (docs/theory.md §10.1): acoustic "
+                        f"noise grows within a few hundred steps and the particles scatter, "
+                        f"though the run may go on; use cfl <= {CFL_MAX:g} (default 0.2)")
     extent = lattice_extent(case)
     if tk.shape in ("rectangular", "box"):
         if fill_depth > extent[-1] * (1 + 1e-9):
@@ -750,6 +907,23 @@ def derive(case: Case) -> Derived:
         shift_cap=h / 20.0, posdiv_splash=splash, posdiv_candidate_low=low,
         posdiv_candidate_high=high, tank_extent=extent,
         filled_depth=whole_rows(fill_depth, p.dp) * p.dp)
+
+
+def lattice_kernel_sum(hdp: float, dim: int):
+    """(sum_j W_ij dp^D, neighbours within 2h) of a particle of the infinite square (2-D)
+    or cubic (3-D) lattice of spacing dp, self term included, for h = hdp dp: 1 for an
+    exact kernel integral; the basis of HDP_MIN (docs/theory.md §1)."""
+    from .kernels.wendland import kernel_constants, wendland_w
+    w = wendland_w.py_func          # the plain-Python kernel: no compilation for a message
+    a = kernel_constants(hdp, dim)[0]   # dp = 1, h = hdp
+    n = math.ceil(2.0 * hdp)
+    total, neighbours = 0.0, -1     # the particle itself is not its neighbour
+    for offset in itertools.product(range(-n, n + 1), repeat=dim):
+        r = math.sqrt(sum(i * i for i in offset))
+        if r < 2.0 * hdp:
+            total += w(r, 1.0 / hdp, a)
+            neighbours += 1
+    return total, neighbours
 
 
 def whole_rows(length, dp):
@@ -816,7 +990,10 @@ def _toml_value(v):
             return "nan"
         return repr(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        # a TOML basic string holds no raw control character (a multi-line description)
+        return '"' + "".join(
+            "\\" + c if c in '"\\' else f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7f
+            else c for c in v) + '"'
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise TypeError(v)

@@ -303,22 +303,31 @@ class Solver:
         return self.dt_from_maxima(self.domain.allmax_each(np.array(self.local_dt_maxima())))
 
     def dt_from_maxima(self, maxima):
-        """The CFL time step of §10.1 from the maxima of local_dt_maxima over all ranks."""
+        """The CFL time step of §10.1 from the maxima of local_dt_maxima over all ranks,
+        raised to dt_min if smaller (or NaN); the step counts it (count_dt_min)."""
         d = self.d
         ace_max, vel_max, visc_max = (float(m) for m in maxima)
         dt1 = math.sqrt(d.h / ace_max) if ace_max > 0 else math.inf
         dt2 = d.h / (max(d.c0, 10.0 * vel_max) + d.h * visc_max)
         dt = self.case.time.cfl * min(dt1, dt2)
-        if not dt >= d.dt_min:     # also a NaN
-            self.n_dt_min += 1
-            dt = d.dt_min
-            limit = self.case.limits.max_dt_min_steps
-            if limit and self.n_dt_min > limit:
-                raise RunStopped(f"the time step collapsed: dt raised to dt_min = "
-                                 f"{d.dt_min:.3e} s in {self.n_dt_min} steps, more than "
-                                 f"limits.max_dt_min_steps = {limit} (max |a| = {ace_max:.3g} "
-                                 f"m/s^2, max |u| = {vel_max:.3g} m/s)")
-        return dt
+        return dt if dt >= d.dt_min else d.dt_min     # (a NaN too)
+
+    def count_dt_min(self, dt, maxima):
+        """After a step of `dt`: count it if it was taken at dt_min, and stop the run once
+        more than limits.max_dt_min_steps steps were. Per step, not per dt evaluation (two
+        a step, and one at set-up), as the key says; `maxima` (of the corrector stage) for
+        the message."""
+        d = self.d
+        if dt > d.dt_min:
+            return
+        self.n_dt_min += 1
+        limit = self.case.limits.max_dt_min_steps
+        if limit and self.n_dt_min > limit:
+            ace_max, vel_max = float(maxima[0]), float(maxima[1])
+            raise RunStopped(f"the time step collapsed: dt raised to dt_min = "
+                             f"{d.dt_min:.3e} s in {self.n_dt_min} steps, more than "
+                             f"limits.max_dt_min_steps = {limit} (max |a| = {ace_max:.3g} "
+                             f"m/s^2, max |u| = {vel_max:.3g} m/s)")
 
     # ---- the step ----------------------------------------------------------------------
 
@@ -377,6 +386,7 @@ class Solver:
             self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
+        self.count_dt_min(dt, agreed[:3])
         return int(agreed[5])
 
     def ops_shift(self, ops_dt, dt):

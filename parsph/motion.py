@@ -21,10 +21,12 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from .config import read_utf8
 from .exactsum import exact_sum
 
 __all__ = ["RollTable", "Harmonic", "TankMotion"]
@@ -61,7 +63,11 @@ def _whitespace_table(text):
     parsed at numpy's speed (a measured table has ~10^5 rows); None for anything else,
     which the line-by-line reader then parses or rejects with the offending line."""
     try:
-        table = np.loadtxt(text.splitlines(), comments="#", ndmin=2)
+        with warnings.catch_warnings():
+            # a table without data rows (empty, only comments) is reported by the
+            # line-by-line reader as one error; numpy's warning would come first
+            warnings.filterwarnings("ignore", ".*input contained no data", UserWarning)
+            table = np.loadtxt(text.splitlines(), comments="#", ndmin=2)
     except ValueError:
         return None
     if table.ndim != 2 or table.shape[1] != 2 or table.shape[0] < 2 \
@@ -164,10 +170,7 @@ class RollTable:
         file and the (1-based) line for malformed rows or non-increasing times.
         """
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ValueError(f"cannot read roll table {path}: {exc.strerror}") from None
+        text = read_utf8(path)      # CaseError (a ValueError) naming the file
         table = _whitespace_table(text)
         if table is not None:
             return cls(table[:, 0], table[:, 1], after_end=after_end, fit_from=fit_from,

@@ -19,7 +19,8 @@ from .stopsignals import (STOP_NAMES, STOP_NONE, STOP_SIGTERM, STOP_SIGUSR1,  # 
 #: Case keys a restart may change: what and when to write, when to stop, and how the
 #: ranks share the work.
 RESTARTABLE_SECTIONS = ("output", "checkpoint", "parallel")
-RESTARTABLE_KEYS = ("time.t_end", "time.max_steps", "time.wall_budget", "case.description")
+RESTARTABLE_KEYS = ("time.t_end", "time.max_steps", "time.wall_budget", "case.description",
+                    "limits.check_memory")
 
 
 def _flatten(d, prefix=""):
@@ -44,8 +45,8 @@ def check_restart_changes(old: Case, new: Case):
         if a.get(key) != b.get(key) and not _restartable(key):
             raise CaseError(f"{key}: cannot change on restart (checkpoint has "
                             f"{a.get(key)!r}, now {b.get(key)!r}); only time.t_end, "
-                            f"time.max_steps, time.wall_budget and the [output] and "
-                            f"[checkpoint] keys may")
+                            f"time.max_steps, time.wall_budget, limits.check_memory and "
+                            f"the [output], [checkpoint] and [parallel] keys may")
 
 
 def case_from_checkpoint(attrs, overrides, source_dir) -> tuple[Case, Case]:

@@ -129,9 +129,34 @@ def on_root(domain, fn, catch=(WriteError, RunDirError, StateFileError, CaseErro
     return result
 
 
+def check_memory(case: Case, domain) -> None:
+    """CaseError (one line: the particle counts, the estimated peak per rank, the memory
+    available per rank) on every rank when the case cannot fit in the memory of the
+    nodes (parsph.memory_model), from the counts alone: to be called before anything
+    large is allocated or any file written. limits.check_memory = false skips it."""
+    if not case.limits.check_memory:
+        return
+    import numba
+    from .counting import count_particles
+    from .memory_model import available, estimate, shortfall
+    counts = count_particles(case)
+    on_node = 1
+    if domain.size > 1:        # the ranks sharing this node's memory
+        from mpi4py import MPI
+        node = domain.comm.Split_type(MPI.COMM_TYPE_SHARED)
+        on_node = node.Get_size()
+        node.Free()
+    est = estimate(case, counts, domain.size, numba.get_num_threads())
+    # nodes may differ: the first rank that lacks memory stops all of them
+    reason = domain.first_error(shortfall(case, counts, est, available(on_node)))
+    if reason is not None:
+        raise CaseError(reason)
+
+
 def build_solver(case: Case, domain=None, checkpoint=None):
     """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
     domain = domain or make_domain()
+    check_memory(case, domain)   # (every rank builds the whole case below)
     d = derive(case)
     particles = build_particles(case, d)
     motion = build_motion(case)
@@ -170,6 +195,7 @@ class Run:
         domain = domain or make_domain()
         self.root = domain.rank == 0
         self.lock = lock
+        check_memory(case, domain)         # before anything of the case is built
         check_case_inputs(case, domain.size)
         if resume is None:
             self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite,
@@ -431,7 +457,8 @@ class Run:
             self.write_snapshot()
             self.log(f"state of the failing step in {path}, field snapshot "
                      f"{self.field_index - 1} in {self.out / 'fields'} (t = {s.time:.6f} s); "
-                     f"removed particles have kind 2")
+                     f"removed particles have kind 2 (those removed before the last re-sort "
+                     f"of the particles are no longer in it)")
         except WriteError as e:
             self.log(f"could not write the failed state: {e}")
 

@@ -233,7 +233,9 @@ def test_two_runs_started_together_into_one_directory(tmp_path):
 # 3. + 5. a physics stop: the same step on any rank count, a failed state to look at
 # ------------------------------------------------------------------------------------------
 
-BLOW_UP = ["limits.max_lost_fraction=0.0135", "time.cfl=2"]
+# a time step far above the stability bound (time.cfl is refused above it; dt_min is not):
+# the flow blows up within a few steps
+BLOW_UP = ["limits.max_lost_fraction=0.0135", "time.dt_min_coef=2", "limits.max_dt_min_steps=0"]
 
 
 @pytest.fixture(scope="module")
@@ -252,27 +254,29 @@ def test_lost_particle_limit_is_the_same_on_any_rank_count(blow_ups, n):
     code, job, out = blow_ups[n]
     assert code == 3, job.stderr()
     # halo copies are not counted: 1440 fluid particles on every rank count
-    one_error_line(job, "run stopped: 20 of 1440 fluid particles lost (1.39 %)",
+    one_error_line(job, "run stopped: 1249 of 1440 fluid particles lost (86.74 %)",
                    "limits.max_lost_fraction = 0.0135")
-    assert "FAILED at t = 0.021678 s, step 16:" in (out / "log.txt").read_text()
+    assert "FAILED at t = 0.021986 s, step 14:" in (out / "log.txt").read_text()
 
 
 def test_a_physics_stop_leaves_a_failed_state_and_status_says_so(blow_ups, tmp_path):
     states = {}
     for n, (_, _, out) in blow_ups.items():
-        path = out / "failed_000000016.h5"
+        path = out / "failed_000000014.h5"
         a = checkpoint_header(path)
-        assert a["restartable"] == 0 and a["step"] == 16
-        assert a["failure"].startswith("20 of 1440 fluid particles lost")
+        assert a["restartable"] == 0 and a["step"] == 14
+        assert a["failure"].startswith("1249 of 1440 fluid particles lost")
         rows, _ = read_checkpoint(path, SerialDomain(None))    # the checkpoint format
         order = np.argsort(rows["gid"])
         states[n] = {k: v[order] for k, v in rows.items()}
-        assert int((rows["kind"] == 2).sum()) == 20           # the removed particles
+        # the removed particles: kind 2 until the next re-sort drops them from the state
+        assert int((rows["kind"] == 2).sum()) + (3008 - len(rows["gid"])) == 1249
+        assert int((rows["kind"] == 2).sum()) > 1000           # most in the failing steps
         assert read_index(out)[-1]["time"] == a["time"]        # a field snapshot of it
         assert list_checkpoints(out) == []                     # restart cannot pick it
         status = Launched(serial_command("status", out), tmp_path, env=serial_env())
         assert status.wait() == 3
-        assert status.stdout().startswith("failed at t = 0.021678 s, step 16: 20 of 1440")
+        assert status.stdout().startswith("failed at t = 0.021986 s, step 14: 1249 of 1440")
     for name in states[1]:
         assert np.array_equal(states[1][name], states[2][name]), name
 

@@ -185,7 +185,8 @@ def test_restart_refuses_physics_changes(three_checkpoints):
     assert res.returncode == 2 and "nothing-here: no such run directory" in res.stderr
     (out / "empty").mkdir()
     res = parsph("restart", out / "empty")
-    assert res.returncode == 2 and "no checkpoints" in res.stderr
+    assert res.returncode == 2 and "empty: not a parsph run directory" in res.stderr
+    assert list((out / "empty").iterdir()) == []      # not even a lock left behind
 
 
 def test_a_restart_on_other_software_says_it_may_part(three_checkpoints):
@@ -242,7 +243,7 @@ def test_sigterm_checkpoints_and_exits_zero(tmp_path):
     res = parsph("restart", out, "--set", f"time.max_steps={step + 20}")
     assert res.returncode == 0, res.stderr
     shown = parsph("status", out, "--pieces")
-    assert shown.returncode == 0
+    assert shown.returncode == 5          # stopped at time.max_steps, can be continued
     assert_no_duplicate_times(out)
     # the log tells how the run was split: the two pieces, read back from its real lines
     pieces = read_pieces(out)
