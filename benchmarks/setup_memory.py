@@ -37,15 +37,8 @@ from parsph.parallel import make_domain
 from parsph.simulation import build_solver
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def status_bytes(key):
-    """A VmRSS / VmHWM line of /proc/self/status, in bytes."""
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(key + ":"):
-                return int(line.split()[1]) * 1024
-    raise RuntimeError(f"{key} not in /proc/self/status")
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from memory import status_kib as status_bytes  # noqa: E402  (benchmarks/memory.py's reader)
 
 
 def reset_peak():

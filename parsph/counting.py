@@ -19,7 +19,7 @@ import numpy as np
 
 from .config import Case, CaseError, lattice_extent
 from .geometry import _TOL, _centres, _count, circular_tank_walls
-from .geometry3d import _AXES, _WHOLE_TOL, _whole, whole_count
+from .geometry3d import _AXES, _whole, obstacle_lattice_box
 
 
 @dataclass(frozen=True)
@@ -240,15 +240,7 @@ def obstacle_lattice(case: Case, ob):
     lo, hi = np.asarray(ob.lo, np.float64), np.asarray(ob.hi, np.float64)
     floor = 0.0 if tk.shape in ("rectangular", "box") else tk.centre[1] - tk.radius
     resting = abs(floor - lo[2]) <= _TOL * dp
-    n, start = [], np.empty(3)
-    for d in range(3):
-        length = hi[d] - lo[d]
-        nd = whole_count(length, dp)
-        whole = abs(length / dp - nd) <= _WHOLE_TOL * (length / dp)
-        start[d] = lo[d] if (whole or (d == 2 and resting)) else \
-            0.5 * (lo[d] + hi[d]) - 0.5 * nd * dp
-        n.append(nd)
-    return n, start.copy(), start + np.asarray(n) * dp, resting
+    return (*obstacle_lattice_box(lo, hi, dp, resting), resting)
 
 
 def obstacle_wall_count(case: Case, ob) -> int:

@@ -174,6 +174,22 @@ def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
     return pos, np.ascontiguousarray(normal, dtype=np.float64)
 
 
+def obstacle_lattice_box(lo, hi, dp, resting):
+    """(n, rep_lo, rep_hi) of an obstacle box [lo, hi] on the lattice of spacing dp:
+    particles per axis (whole_count) and the box they represent, centred in the given one
+    along an axis that is not a whole number of dp, except that an obstacle resting on
+    the floor keeps its bottom there. (One rule for the geometry and parsph.counting.)"""
+    n, start = [], np.empty(3)
+    for d in range(3):
+        length = hi[d] - lo[d]
+        nd = whole_count(length, dp)
+        whole = abs(length / dp - nd) <= _WHOLE_TOL * (length / dp)
+        start[d] = lo[d] if (whole or (d == 2 and resting)) else \
+            0.5 * (lo[d] + hi[d]) - 0.5 * nd * dp
+        n.append(nd)
+    return n, start.copy(), start + np.asarray(n) * dp
+
+
 def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
     """Wall particles of a rectangular obstacle [lo, hi] standing inside a tank.
 
@@ -209,15 +225,7 @@ def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
                              f"floor_z={fz}, lo[2]={lo[2]}")
         resting = abs(fz - lo[2]) <= _TOL * dp
 
-    n, start = [], np.empty(3)
-    for d in range(3):
-        length = hi[d] - lo[d]
-        nd = whole_count(length, dp)
-        whole = abs(length / dp - nd) <= _WHOLE_TOL * (length / dp)
-        start[d] = lo[d] if (whole or (d == 2 and resting)) else \
-            0.5 * (lo[d] + hi[d]) - 0.5 * nd * dp
-        n.append(nd)
-    rep_lo, rep_hi = start.copy(), start + np.asarray(n) * dp
+    n, rep_lo, rep_hi = obstacle_lattice_box(lo, hi, dp, resting)
 
     K, J, I = np.meshgrid(np.arange(n[2]), np.arange(n[1]), np.arange(n[0]), indexing="ij")
     idx = np.column_stack([I.ravel(), J.ravel(), K.ravel()])
