@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import sys
 from pathlib import Path
 
 from parsph.config import load_case
@@ -37,6 +38,14 @@ def status_kib(key):
             if line.startswith(key + ":"):
                 return int(line.split()[1]) * 1024
     raise RuntimeError(f"{key} not in /proc/self/status")
+
+
+def print_by_rank(domain, line):
+    """Every rank's `line`, printed by rank 0 in rank order (collective)."""
+    for text in domain.allgather(line):
+        if domain.rank == 0:
+            print(text)
+    sys.stdout.flush()
 
 
 def main():

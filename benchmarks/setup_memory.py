@@ -38,7 +38,8 @@ from parsph.simulation import build_solver
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from memory import status_kib as status_bytes  # noqa: E402  (benchmarks/memory.py's reader)
+from memory import print_by_rank  # noqa: E402  (benchmarks/memory.py)
+from memory import status_kib as status_bytes  # noqa: E402
 
 
 def reset_peak():
@@ -107,10 +108,7 @@ def main():
             f"particle, {entries:.1f} neighbour entries per owned particle; address space "
             f"{baseline_vm / mb:.0f} MB at the baseline, peak {marks['setup_vm'] / mb:.0f} MB "
             f"at set-up, {end_vm / mb:.0f} MB at the end")
-    for text in s.domain.allgather(line):
-        if s.domain.rank == 0:
-            print(text)
-    sys.stdout.flush()
+    print_by_rank(s.domain, line)
 
 
 if __name__ == "__main__":

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from parsph.config import derive
 from parsph.parallel.decomposition import bisect, layout_counts, local_layer_work
 from parsph.simulation import build_solver
@@ -69,7 +67,7 @@ def initial_cells(case):
     from parsph import case_setup
     walls, _, fluid = case_setup.tank_geometry(case)
     motion = case_setup.build_motion(case)
-    grid = case_setup.build_grid(case, derive(case), np.concatenate([fluid, walls]), motion)
+    grid = case_setup.build_grid(case, derive(case), motion)
     return (grid, *case_setup.initial_cells(grid, motion, fluid, walls))
 
 

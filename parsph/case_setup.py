@@ -8,11 +8,13 @@ import numpy as np
 from . import geometry, geometry3d
 from .config import Case, CaseError, Derived, case_dim, lattice_extent, resolve_path
 from .config import derive as case_derive
+from .counting import count_particles
+from .hull import extreme_points
 from .kernels import FLUID, WALL
 from .motion import Harmonic, RollTable
 from .neighbors import CellGrid
-from .parallel.decomposition import (DecompositionError, bisect, layout_counts,
-                                     local_layer_work, particle_work)
+from .parallel.decomposition import (DecompositionError, bisect, check_capacity,
+                                     layout_counts, local_layer_work, particle_work)
 from .particles import ParticleSet
 from .rigid_motion import RigidMotion
 from .sensors import probe_faces
@@ -99,16 +101,23 @@ def tank_geometry(case: Case):
     return walls, normals, fluid
 
 
-def check_case_inputs(case: Case, ranks: int = 1) -> None:
+def check_case_inputs(case: Case, ranks: int = 1, initial: bool = True) -> None:
     """Everything about a case that can be wrong beyond its keys (the motion table, the
     fill, more MPI ranks than the cells can be shared between), checked before a run
-    creates any file: CaseError naming the key or quantity."""
+    creates any file: CaseError naming the key or quantity. `initial` False (a restart):
+    the particles of t = 0 are not built; the fill and the tank are checked by their
+    counts (counting.count_particles: the same one-line errors), the ranks against the
+    cell count of the grid (check_ranks), since a restart cuts its boxes from the
+    checkpoint's particles (a cut that fails there is refused by build_solver)."""
     d = case_derive(case)
     probe_faces(case, d.h)   # a sensor face or offset needs its probe on a wall
     motion = build_motion(case)
+    if not initial:
+        count_particles(case)
+        check_ranks(case, build_grid(case, d, motion), ranks)
+        return
     walls, _, fluid = tank_geometry(case)
-    points = np.concatenate([fluid, walls])
-    grid = build_grid(case, d, points, motion)
+    grid = build_grid(case, d, motion)
     if ranks > 1:
         plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls), ranks,
                     with_counts=False)
@@ -123,17 +132,33 @@ def initial_cells(grid: CellGrid, motion: RigidMotion, fluid: np.ndarray, walls:
     return coords, particle_work(kind, grid.dim)
 
 
+def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
+    """The one-line CaseError of a cell grid that the ranks cannot share."""
+    return CaseError(f"parallel.decomposition = {case.parallel.decomposition!r}: {error} "
+                     f"(particles.dp sets the cell grid)")
+
+
 def plan_layout(case: Case, grid: CellGrid, coords, work, ranks: int, with_counts=True):
     """(blocks, layout counts or None) of `ranks` ranks sharing particles in the cells
     `coords` with work units `work` (initial_cells) by the case's parallel.decomposition.
     CaseError if the grid cannot be shared that way."""
-    method = case.parallel.decomposition
     try:
-        blocks = bisect(grid.counts, ranks, local_layer_work(coords, work), method)
+        blocks = bisect(grid.counts, ranks, local_layer_work(coords, work),
+                        case.parallel.decomposition)
     except DecompositionError as e:
-        raise CaseError(f"parallel.decomposition = {method!r}: {e} (particles.dp sets the "
-                        f"cell grid)") from None
+        raise decomposition_refused(case, e) from None
     return blocks, layout_counts(blocks, grid.counts, coords, work) if with_counts else None
+
+
+def check_ranks(case: Case, grid: CellGrid, ranks: int) -> None:
+    """CaseError if `grid` has fewer cells (slabs: cell columns) than `ranks`, which no
+    placing of the particles can change (decomposition.check_capacity). Whether every box
+    can then be cut depends on where the work puts the cuts: plan_layout at t = 0; on a
+    restart the first cut of the checkpoint's particles (simulation.build_solver)."""
+    try:
+        check_capacity(grid.counts, ranks, case.parallel.decomposition)
+    except DecompositionError as e:
+        raise decomposition_refused(case, e) from None
 
 
 def tank_bottom(case: Case) -> float:
@@ -178,12 +203,18 @@ def build_particles(case: Case, d: Derived) -> ParticleSet:
                        normal_ref=normal_ref)
 
 
-def build_grid(case: Case, d: Derived, pos_ref: np.ndarray, motion: TankMotion) -> CellGrid:
-    """Cell grid covering every position the tank can reach: the circle about the pivot
-    through the farthest particle (any roll angle), shifted by the largest sway/heave.
-    It depends on the case only, never on t_end or the rank count."""
+def build_grid(case: Case, d: Derived, motion: RigidMotion, points=None) -> CellGrid:
+    """Cell grid covering every position the tank can reach: the circle (sphere) about
+    the pivot through the farthest initial particle (any rotation), or their bounding box
+    without rotation, shifted by the largest translation (RigidMotion.swept_bounds),
+    with room above an open tank, grown by limits.domain_margin + one cell. It depends on
+    the case only, never on t_end or the rank count: `points` (tank frame) default to
+    hull.extreme_points(case), which give the grid of all the initial particles bit for
+    bit without building them."""
+    if points is None:
+        points = extreme_points(case)
     margin = case.limits.domain_margin + d.cell_size
-    lo, hi = motion.swept_bounds(pos_ref)
+    lo, hi = motion.swept_bounds(points)
     if case.tank.shape in ("rectangular", "box") and not case.tank.closed_top:
         room = np.zeros(d.dim)
         room[-1] = d.tank_extent[-1]     # room above an open tank for splashes

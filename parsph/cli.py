@@ -72,10 +72,9 @@ def _parser():
 
 def cmd_info(args):
     import numba
-    import numpy as np
 
-    from .case_setup import (build_grid, build_motion, initial_cells, plan_layout,
-                             tank_geometry)
+    from .case_setup import (build_grid, build_motion, check_ranks, initial_cells,
+                             plan_layout, tank_geometry)
     from .config import lattice_rounding
     from .counting import count_particles
     from .kernels.wendland import kernel_constants
@@ -91,8 +90,9 @@ def cmd_info(args):
     est = estimate(case, counts, ranks, threads)
     avail = available(ranks)
     verdict = shortfall(case, counts, est, avail)
-    # the cell grid and the decomposition are found from the particles' positions: built
-    # only when the whole case fits this machine once (as one rank of a run builds it)
+    # the cell grid comes from the case; the decomposition's cuts balance the work of the
+    # particles at t = 0, which are built only when the whole case fits this machine once
+    # (as one rank of a run builds it)
     one, here = estimate(case, counts, 1, threads), available(1)
     unbuildable = (f"{format_bytes(one.setup)}, this machine has "
                    f"{format_bytes(here.resident)} ({here.source})"
@@ -100,15 +100,16 @@ def cmd_info(args):
                    f"{format_bytes(one.setup_vm)} of address space, this process may have "
                    f"{format_bytes(here.address)} (RLIMIT_AS)"
                    if here.address is not None and one.setup_vm > here.address else None)
-    grid = layout = None
-    if unbuildable is None:
-        walls, _, fluid = tank_geometry(case)
-        motion = build_motion(case)
-        grid = build_grid(case, d, np.concatenate([fluid, walls]), motion)
-        if args.ranks is not None:    # (before any output: a rank count that fails prints none)
+    motion = build_motion(case)
+    grid = build_grid(case, d, motion)
+    layout = None
+    if args.ranks is not None:    # (before any output: a rank count that fails prints none)
+        check_ranks(case, grid, args.ranks)
+        if unbuildable is None:
+            walls, _, fluid = tank_geometry(case)
             layout = plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls),
                                  args.ranks)
-        del walls, fluid
+            del walls, fluid
     print(resolved_case_toml(case))
     n = counts.total
     dt_est = d.dt_sound
@@ -132,13 +133,11 @@ def cmd_info(args):
     print(f"# fluid filled: depth {d.filled_depth:g} m (fluid.depth = {case.fluid.depth:g} m "
           f"on the lattice), volume {volume:.6g} m^{d.dim}"
           + (" (per metre of span)" if d.dim == 2 else ""))
-    if grid is not None:
-        print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m "
-              f"from ({', '.join(f'{v:g}' for v in grid.origin)})")
-    else:
-        print(f"# cell grid{' and decomposition' if args.ranks else ''}: not computed (they "
-              f"are found from the particles' positions; building them needs about "
-              f"{unbuildable})")
+    print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m "
+          f"from ({', '.join(f'{v:g}' for v in grid.origin)})")
+    if args.ranks is not None and layout is None:
+        print(f"# decomposition: not computed (its cuts balance the work of the particles "
+              f"at t = 0; building them needs about {unbuildable})")
     print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
           f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
     print(f"# estimated work: {steps * n:.3g} particle-steps")

@@ -77,6 +77,12 @@ def _centres(start: float, length: float, dp: float) -> np.ndarray:
     return start + (np.arange(_count(length, dp)) + 0.5) * dp
 
 
+def _offsets(n: int, dp: float) -> np.ndarray:
+    """(i + 1/2) dp for i = 0 .. n-1: the wall layers' distances outside their wall, and
+    the half rows of a lattice symmetric about an axis."""
+    return (np.arange(n) + 0.5) * dp
+
+
 def _grid(xs: np.ndarray, zs: np.ndarray) -> np.ndarray:
     """All (x, z) pairs, z varying slowest (row by row), as an (n, 2) array."""
     X, Z = np.meshgrid(xs, zs, indexing="xy")
@@ -122,7 +128,7 @@ def rectangular_tank_walls(x_left, x_right, z_bottom, z_top, dp, layers, closed_
     width, height = x_right - x_left, z_top - z_bottom
     xs = _centres(x_left, width, dp)          # along bottom / lid
     zs = _centres(z_bottom, height, dp)       # along the side walls
-    off = (np.arange(nl) + 0.5) * dp          # outward offsets of the layers
+    off = _offsets(nl, dp)                    # outward offsets of the layers
 
     blocks = [
         _grid(xs, z_bottom - off),            # bottom
@@ -163,16 +169,20 @@ def circular_tank_walls(centre_x, centre_z, radius, dp, layers):
     dp = _positive("dp", dp)
     nl = _layers(layers)
 
-    pos_list, nrm_list = [], []
-    for k in range(nl):
-        r = radius + (k + 0.5) * dp
-        n = max(3, int(round(2.0 * math.pi * r / dp)))
-        phi = 2.0 * math.pi * (np.arange(n) + (0.5 if k % 2 else 0.0)) / n
-        c, s = np.cos(phi), np.sin(phi)
-        pos_list.append(np.column_stack([cx + r * c, cz + r * s]))
-        nrm_list.append(np.column_stack([-c, -s]))
-    return (np.concatenate(pos_list).astype(np.float64),
-            np.concatenate(nrm_list).astype(np.float64))
+    rings = [wall_ring(cx, cz, radius, dp, k) for k in range(nl)]
+    return (np.concatenate([pos for pos, _ in rings]).astype(np.float64),
+            np.concatenate([nrm for _, nrm in rings]).astype(np.float64))
+
+
+def wall_ring(cx: float, cz: float, radius: float, dp: float, k: int):
+    """(pos, normal), (n_k, 2) each, of ring k of ``circular_tank_walls`` (its rule; the
+    parameters already checked there): also what parsph.hull takes the outermost ring
+    from, without the rings inside it."""
+    r = radius + (k + 0.5) * dp
+    n = max(3, int(round(2.0 * math.pi * r / dp)))
+    phi = 2.0 * math.pi * (np.arange(n) + (0.5 if k % 2 else 0.0)) / n
+    c, s = np.cos(phi), np.sin(phi)
+    return np.column_stack([cx + r * c, cz + r * s]), np.column_stack([-c, -s])
 
 
 # --------------------------------------------------------------------------- #

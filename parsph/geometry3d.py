@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from parsph.geometry import (_TOL, _centres, _count, _finite, _layers, _ordered,
+from parsph.geometry import (_TOL, _centres, _count, _finite, _layers, _offsets, _ordered,
                              _positive, circular_tank_walls, fill_circle)
 
 __all__ = [
@@ -70,6 +70,13 @@ def whole_count(length: float, dp: float) -> int:
     return max(1, round(length / dp))
 
 
+def lattice_points(start, idx, dp):
+    """start + (idx + 1/2) dp: the lattice points of integer indices ``idx`` (an (n, 3)
+    array against a start (3,), or indices along one axis against a scalar start), as
+    every wall lattice of this module places them, and parsph.hull its corners."""
+    return start + (np.asarray(idx) + 0.5) * dp
+
+
 def _grid3(xs, ys, zs) -> np.ndarray:
     """All (x, y, z) triples, z slowest, then y, x fastest, as an (n, 3) array."""
     Z, Y, X = np.meshgrid(zs, ys, xs, indexing="ij")
@@ -116,7 +123,8 @@ def box_tank_walls(lo, hi, dp, layers, closed_top=True):
     for k in range(-nl, top):
         ij = ring if 0 <= k < n[2] else plane
         blocks.append(np.column_stack([ij, np.full(len(ij), k)]))
-    pos = np.ascontiguousarray(lo + (np.concatenate(blocks) + 0.5) * dp, dtype=np.float64)
+    pos = np.ascontiguousarray(lattice_points(lo, np.concatenate(blocks), dp),
+                               dtype=np.float64)
     return pos, _unit(np.clip(pos, lo, hi) - pos)
 
 
@@ -149,18 +157,18 @@ def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
 
     ring_pos, ring_nrm = circular_tank_walls(cx, cz, radius, dp, nl)
     m = len(ring_pos)
-    ys = np.repeat(y0 + (np.arange(ny) + 0.5) * dp, m)
+    ys = np.repeat(lattice_points(y0, np.arange(ny), dp), m)
     side = np.column_stack([np.tile(ring_pos[:, 0], ny), ys, np.tile(ring_pos[:, 1], ny)])
     side_nrm = np.column_stack([np.tile(ring_nrm[:, 0], ny), np.zeros(ny * m),
                                 np.tile(ring_nrm[:, 1], ny)])
 
     r_out = radius + nl * dp
-    half = (np.arange(_count(r_out, dp)) + 0.5) * dp
+    half = _offsets(_count(r_out, dp), dp)
     offs = np.concatenate([-half[::-1], half])
     OZ, OX = np.meshgrid(offs, offs, indexing="ij")
     keep = np.hypot(OX, OZ).ravel() <= r_out + _TOL * dp
     ox, oz = OX.ravel()[keep], OZ.ravel()[keep]
-    off = (np.arange(nl) + 0.5) * dp
+    off = _offsets(nl, dp)
     plates = np.column_stack([np.tile(cx + ox, 2 * nl),
                               np.repeat(np.concatenate([y0 - off, y1 + off]), len(ox)),
                               np.tile(cz + oz, 2 * nl)])
@@ -246,7 +254,7 @@ def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
     s = nearest.T @ outward
     flat = np.linalg.norm(s, axis=1) < 0.5    # components are integers
     s[flat] = outward[np.argmax(nearest[:, flat], axis=0)]
-    pos = np.ascontiguousarray(rep_lo + (idx[keep] + 0.5) * dp, dtype=np.float64)
+    pos = np.ascontiguousarray(lattice_points(rep_lo, idx[keep], dp), dtype=np.float64)
     return pos, _unit(s), rep_lo, rep_hi
 
 

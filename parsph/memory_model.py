@@ -8,7 +8,10 @@ particles), cuts the cell grid into the ranks' boxes and keeps its share
 (MPIDomain.scatter_initial, which copies the share's rows while it still holds the whole
 case); then it steps its share and a halo. So the set-up peak of every rank grows with
 N, the stepping peak with the rank's share. (A distributed set-up, a later issue, takes
-the N terms away.) Per rank, in bytes, D the dimension:
+the N terms away. A restart no longer builds the case, issue 40: it reads its share of the
+checkpoint and takes the cell grid from parsph.hull; the model does not tell it from a
+start, so for a restart the set-up figure is an upper bound.) Per rank, in bytes, D the
+dimension:
 
     set-up   = BASE_SETUP + max(WHOLE[D] N, (TAKE_N[D] N + TAKE_SHARE[D] n_share) if P > 1)
     stepping = BASE_STEP + (FIELDS[D] + ENTRY E) n_local

@@ -9,7 +9,8 @@ import time as wallclock
 from pathlib import Path
 
 from . import __version__, provenance
-from .case_setup import build_grid, build_motion, build_particles, check_case_inputs
+from .case_setup import (build_grid, build_motion, build_particles, check_case_inputs,
+                         decomposition_refused)
 from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
                      lattice_rounding, to_toml)
 from .counting import carved_by_obstacles
@@ -24,6 +25,7 @@ from .io.timeseries import TimeseriesDamaged, TimeseriesWriter
 from .inputs import changed_inputs, input_checksums
 from .kernels import FLUID
 from .parallel import make_domain
+from .parallel.decomposition import DecompositionError
 from .particles import ParticleSet
 from .restart import (STOP_NAMES, STOP_NONE, STOP_WALL_BUDGET, StopSignals,
                       case_from_checkpoint, newest_valid_checkpoint)
@@ -156,24 +158,26 @@ def check_memory(case: Case, domain) -> None:
 def build_solver(case: Case, domain=None, checkpoint=None):
     """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
     domain = domain or make_domain()
-    check_memory(case, domain)   # (every rank builds the whole case below)
+    check_memory(case, domain)   # (at t = 0 every rank builds the whole case below)
     d = derive(case)
-    particles = build_particles(case, d)
     motion = build_motion(case)
-    grid = build_grid(case, d, particles.pos_ref, motion)   # from the initial layout only
+    grid = build_grid(case, d, motion)   # from the case alone, the same bits as from t = 0
     domain.set_grid(grid, case.parallel.decomposition, case.parallel.rebalance_threshold)
     if checkpoint is None:
-        return Solver(case, d, particles, motion, domain)
+        return Solver(case, d, build_particles(case, d), motion, domain)
     rows, a = checkpoint
-    del particles
     stored = int(a.get("dim", 2))
     if stored != d.dim or (len(rows["pos"]) and rows["pos"].shape[1] != d.dim):
         raise StateFileError(f"the checkpoint holds a {stored}-D state but the case is "
                              f"{d.dim}-D (tank.shape = {case.tank.shape!r}); the dimension "
                              f"cannot change on restart")
     domain.start_distributed()
-    s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"], step=a["step"],
-               dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"], resumed=True)
+    try:    # (the first sort cuts the boxes from the global work: the same on every rank)
+        s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"],
+                   step=a["step"], dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"],
+                   resumed=True)
+    except DecompositionError as e:
+        raise decomposition_refused(case, e) from None
     s.n_dt_min = int(a["n_dt_min"])   # (n_fluid_initial is recomputed: fluid + lost)
     s.ppe_iterations_total = int(a.get("ppe_iterations_total", 0))
     return s
@@ -196,7 +200,7 @@ class Run:
         self.root = domain.rank == 0
         self.lock = lock
         check_memory(case, domain)         # before anything of the case is built
-        check_case_inputs(case, domain.size)
+        check_case_inputs(case, domain.size, initial=resume is None)
         if resume is None:
             self.lock = on_root(domain, lambda: prepare_new_run(self.out, overwrite,
                                                                   case.case.name))

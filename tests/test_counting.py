@@ -12,6 +12,7 @@ import pytest
 from parsph.case_setup import tank_geometry
 from parsph.config import CaseError, case_from_dict, load_case
 from parsph.counting import count_particles
+from lattice_cases import OVERLAPS, cylinder
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs"
@@ -73,21 +74,6 @@ def test_obstacle_on_cell_faces_carves_exactly_its_cells():
     assert counts.wall == plain.wall + 480 - 4 * 2 * 3
 
 
-OVERLAPS = {
-    # rounded (not whole in dp), floating above the floor, straddling the column's edge
-    "rounded-floating": [{"lo": [1.01, 0.113, 0.057], "hi": [1.459, 0.647, 0.311]}],
-    # two obstacles overlapping each other and the fluid: carved once (the union)
-    "two-overlapping": [{"name": "a", "lo": [0.1, 0.1, 0.0], "hi": [0.5, 0.5, 0.3]},
-                        {"name": "b", "lo": [0.3, 0.3, 0.1], "hi": [0.9, 0.8, 0.5]}],
-    # a thin plate (one particle thick after rounding) through the whole fluid depth,
-    # open at the back
-    "thin-plate": [{"lo": [0.61, 0.0, 0.0], "hi": [0.63, 0.9, 0.7]}],
-    # obstacles away from the fluid: nothing carved
-    "outside-fluid": [{"lo": [2.3955, 0.295, 0.0], "hi": [2.5565, 0.698, 0.161]},
-                      {"lo": [2.0, 0.1, 0.6], "hi": [2.2, 0.3, 0.9]}],
-}
-
-
 @pytest.mark.parametrize("dp", [0.04, 0.027])
 @pytest.mark.parametrize("name", OVERLAPS)
 def test_obstacles_overlapping_the_fluid(name, dp):
@@ -98,15 +84,6 @@ def test_obstacles_overlapping_the_fluid(name, dp):
     # carved is what the obstacles took out of the fill
     assert counts.fluid + counts.carved == plain.fluid
     assert (counts.carved == 0) == (name == "outside-fluid")
-
-
-def cylinder(dp=0.02, depth=0.15, radius=0.15, breadth=0.08, obstacles=(), layers=3,
-             centre=(0.0, 0.15)):
-    raw = {"particles": {"dp": dp, "hdp": 1.5},
-           "tank": {"shape": "cylinder", "radius": radius, "centre": list(centre),
-                    "breadth": breadth, "y_front": 0.0, "wall_layers": layers},
-           "fluid": {"depth": depth}, "obstacles": list(obstacles)}
-    return case_from_dict(raw, str(RUNS))
 
 
 @pytest.mark.parametrize("dp,depth,radius,breadth", [

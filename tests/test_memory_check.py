@@ -64,7 +64,9 @@ def test_info_counts_a_case_too_large_without_building_it(tmp_path):
     assert r.stderr == ""
     out = r.stdout
     assert "# particles: 5403200000 fluid + 181862160 wall = 5585062160" in out
-    assert "# cell grid: not computed" in out
+    # the cell grid comes from the case (parsph.hull), not from its particles
+    assert "# cell grid: 2112 x 702 x 702 cells of 0.001575 m from (-0.052825, -0.052825, " \
+        "-0.052825)" in out
     # set-up 175 MiB + 223 B x 5.585e9 = 1.246e12 B; stepping 217 MiB + (687 + 4 x 122) B
     # x 5.585e9 = 6.563e12 B (memory_model: 122 lattice neighbours within 3.15 dp)
     memory = next(x for x in out.splitlines() if x.startswith("# memory per rank on 1 rank"))
@@ -78,7 +80,9 @@ def test_info_estimate_for_ranks_on_this_machine(tmp_path):
     # --ranks 4: the estimate on 4 ranks, each with a quarter of MemAvailable
     r, _ = parsph(tmp_path, "info", *HUGE, "--ranks", "4")
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "# cell grid and decomposition: not computed" in r.stdout
+    assert "# cell grid: 2112 x 702 x 702 cells" in r.stdout
+    assert "# decomposition: not computed (its cuts balance the work of the particles at " \
+        "t = 0; building them needs about 1.25 TB" in r.stdout
     verdict = next(x for x in r.stdout.splitlines() if x.startswith("# memory available"))
     assert "MemAvailable / 4 ranks, assuming all 4 ranks on this machine" in verdict
     assert "on 4 ranks" in verdict and "does not fit" in verdict

@@ -17,6 +17,7 @@ from faults import Launched, run_watched, serial_env
 from mpitools import (ALL_ON, ROOT, RUNS, assert_identical, assert_timeseries_match, mpi_env,
                       parsph_command, run_parsph)
 
+from parsph import case_setup, simulation
 from parsph.analysis import open_run
 from parsph.config import load_case
 from parsph.io.checkpoint import field_checksum, list_checkpoints, read_checkpoint
@@ -49,11 +50,20 @@ def uninterrupted(tmp_path_factory):
     return out
 
 
-def test_exact_restart_one_rank(uninterrupted, tmp_path):
+def never_built(*args):
+    raise AssertionError("a restart built the initial particles")
+
+
+def test_exact_restart_one_rank(uninterrupted, tmp_path, monkeypatch):
     out = tmp_path / "out"
     case = load_case(DEMO, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])
     Run(case, out, echo=False).run()
+    # the restart takes its cell grid from the case (parsph.hull), never from the
+    # particles of t = 0 (issue 40): it continues without building them
+    monkeypatch.setattr(case_setup, "tank_geometry", never_built)
+    monkeypatch.setattr(simulation, "build_particles", never_built)
     Run.restart(out, [f"time.max_steps={N_STEPS}"], echo=False).run()
+    monkeypatch.undo()
     assert_identical(uninterrupted, out)
     a, b = open_run(uninterrupted), open_run(out)
     assert a.sizes == b.sizes

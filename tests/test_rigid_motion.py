@@ -252,7 +252,7 @@ def test_swept_bounds_2d_equal_build_grid(roll, sway_amp, heave_amp):
         tank=SimpleNamespace(shape="rectangular", closed_top=True))
     d = SimpleNamespace(cell_size=0.013)
     margin = 0.01 + 0.013
-    assert build_grid(case, d, X, rm) == CellGrid.covering(lo - margin, hi + margin, 0.013)
+    assert build_grid(case, d, rm, X) == CellGrid.covering(lo - margin, hi + margin, 0.013)
 
 
 # ------------------------------------------------------------------- validation

@@ -165,6 +165,19 @@ def _choose_cut(layers, n_ranks, n_left, cross):
     return int(choices[best])
 
 
+def check_capacity(counts, n_ranks, method="rcb"):
+    """DecompositionError if a grid of `counts` cells has fewer cells (slabs: cell columns
+    along x) than n_ranks, so that some rank would get no cell, whatever the work.
+    (Whether each box can be cut again depends also on where the work puts the cuts
+    before it: bisect decides that.)"""
+    slabs = method == "slabs"
+    capacity = int(counts[0]) if slabs else int(np.prod(counts))
+    if capacity < n_ranks:
+        what = "cell columns along x" if slabs else "cells"
+        raise DecompositionError(f"{n_ranks} ranks but the grid has only {capacity} {what}: "
+                                 f"use at most {capacity} ranks")
+
+
 def bisect(counts, n_ranks, layer_work, method="rcb"):
     """Blocks for n_ranks ranks over a grid of `counts` cells per axis, by `method`
     ("rcb" or "slabs"), the work per layer from `layer_work` (module docstring)."""
@@ -173,11 +186,7 @@ def bisect(counts, n_ranks, layer_work, method="rcb"):
     counts = np.asarray(counts, dtype=np.int64)
     dim = len(counts)
     slabs = method == "slabs"
-    capacity = int(counts[0]) if slabs else int(np.prod(counts))
-    if capacity < n_ranks:
-        what = "cell columns along x" if slabs else "cells"
-        raise DecompositionError(f"{n_ranks} ranks but the grid has only {capacity} {what}: "
-                                 f"use at most {capacity} ranks")
+    check_capacity(counts, n_ranks, method)
     lo, hi = [np.zeros(dim, np.int64)], [counts.copy()]
     first, ranks = [0], [n_ranks]
     axis, cut, child = [-1], [-1], [[-1, -1]]
