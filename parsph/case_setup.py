@@ -6,7 +6,8 @@ import math
 import numpy as np
 
 from . import geometry, geometry3d
-from .config import Case, CaseError, Derived, case_dim, lattice_extent, resolve_path
+from .config import (Case, CaseError, Derived, case_dim, lattice_extent, resolve_path,
+                     tank_bottom)
 from .config import derive as case_derive
 from .counting import count_particles
 from .hull import extreme_points
@@ -159,11 +160,6 @@ def check_ranks(case: Case, grid: CellGrid, ranks: int) -> None:
         check_capacity(grid.counts, ranks, case.parallel.decomposition)
     except DecompositionError as e:
         raise decomposition_refused(case, e) from None
-
-
-def tank_bottom(case: Case) -> float:
-    tk = case.tank
-    return 0.0 if tk.shape in ("rectangular", "box") else tk.centre[1] - tk.radius
 
 
 def build_particles(case: Case, d: Derived) -> ParticleSet:

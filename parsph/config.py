@@ -658,6 +658,12 @@ def _check_text(case: Case) -> None:
             seen[item.name] = key
 
 
+def tank_bottom(case: Case) -> float:
+    """Tank-frame z of the tank's floor (its lowest interior point) [m]."""
+    tk = case.tank
+    return 0.0 if tk.shape in ("rectangular", "box") else tk.centre[1] - tk.radius
+
+
 def _check_outside_obstacles(case: Case) -> None:
     """No probe inside an obstacle's body: there the pressure field is the wall particles'
     (or nothing, in a hollow obstacle), not the liquid's, and the probe reads 0 Pa. A probe
@@ -667,7 +673,6 @@ def _check_outside_obstacles(case: Case) -> None:
     dp/2). A resting obstacle's bottom face is no liquid face (the floor)."""
     if not case.obstacles:
         return
-    from .case_setup import tank_bottom     # (case_setup imports this module)
     margin = 0.5 * case.particles.dp
     floor = tank_bottom(case)
     for i, pr in enumerate(case.probes):

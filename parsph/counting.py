@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Case, CaseError, lattice_extent
+from .config import Case, CaseError, lattice_extent, tank_bottom
 from .geometry import _TOL, _centres, _count, circular_tank_walls
 from .geometry3d import _AXES, _whole, obstacle_lattice_box
 
@@ -236,10 +236,9 @@ def obstacle_lattice(case: Case, ob):
     particles per axis (whole_count), the represented box (lattice centred in the given
     one where a dimension is not whole; the bottom kept on the floor when the obstacle
     stands on it) and whether it stands on the tank floor."""
-    dp, tk = case.particles.dp, case.tank
+    dp = case.particles.dp
     lo, hi = np.asarray(ob.lo, np.float64), np.asarray(ob.hi, np.float64)
-    floor = 0.0 if tk.shape in ("rectangular", "box") else tk.centre[1] - tk.radius
-    resting = abs(floor - lo[2]) <= _TOL * dp
+    resting = abs(tank_bottom(case) - lo[2]) <= _TOL * dp
     return (*obstacle_lattice_box(lo, hi, dp, resting), resting)
 
 

@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .case_setup import tank_bottom
-from .config import case_dim
+from .config import case_dim, tank_bottom
 from .kernels import FLUID, FREE_SURFACE, INNER, SURFACE_VICINITY, WALL_VICINITY
 from .sensors import MovingWindows, face_value, probe_faces
 

@@ -196,14 +196,19 @@ def _read_int(path: Path):
     return int(text) if text.isdigit() else None     # "max" (v2): no limit
 
 
-def meminfo_available(path="/proc/meminfo") -> int | None:
+def _proc_kib(path, key) -> int | None:
+    """The `key:  N kB` line of a /proc file, in bytes (None where it is missing)."""
     try:
         for line in Path(path).read_text().splitlines():
-            if line.startswith("MemAvailable:"):
+            if line.startswith(key + ":"):
                 return int(line.split()[1]) * 1024
     except OSError:
         pass
     return None
+
+
+def meminfo_available(path="/proc/meminfo") -> int | None:
+    return _proc_kib(path, "MemAvailable")
 
 
 def cgroup_left(proc_cgroup="/proc/self/cgroup", root="/sys/fs/cgroup"):
@@ -239,13 +244,7 @@ def cgroup_left(proc_cgroup="/proc/self/cgroup", root="/sys/fs/cgroup"):
 
 def own_resident(path="/proc/self/status") -> int:
     """This process's resident set (VmRSS) in bytes (0 where /proc is missing)."""
-    try:
-        for line in Path(path).read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 0
+    return _proc_kib(path, "VmRSS") or 0
 
 
 def available(ranks_on_node: int, meminfo=None, cgroup=None, own=None,

@@ -131,6 +131,12 @@ def on_root(domain, fn, catch=(WriteError, RunDirError, StateFileError, CaseErro
     return result
 
 
+def read_input_checksums(domain, case: Case) -> dict:
+    """inputs.input_checksums of the case, read by rank 0 alone and shared: one record
+    for the run (a CaseError there is raised on every rank)."""
+    return domain.bcast(on_root(domain, lambda: input_checksums(case)))
+
+
 def check_memory(case: Case, domain) -> None:
     """CaseError (one line: the particle counts, the estimated peak per rank, the memory
     available per rank) on every rank when the case cannot fit in the memory of the
@@ -158,7 +164,6 @@ def check_memory(case: Case, domain) -> None:
 def build_solver(case: Case, domain=None, checkpoint=None):
     """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
     domain = domain or make_domain()
-    check_memory(case, domain)   # (at t = 0 every rank builds the whole case below)
     d = derive(case)
     motion = build_motion(case)
     grid = build_grid(case, d, motion)   # from the case alone, the same bits as from t = 0
@@ -234,7 +239,7 @@ class Run:
         # value on every rank); a rank that differs is named
         stacks = s.domain.allgather(provenance.software_stack())
         self.software = stacks[0]
-        self.inputs = s.domain.allgather(input_checksums(case))[0]
+        self.inputs = read_input_checksums(s.domain, case)
         self.log(f"software: {provenance.describe(self.software)}")
         for line in provenance.rank_differences(stacks):
             self.log(f"warning: {line}")
@@ -346,7 +351,8 @@ class Run:
                 warn("note: the checkpoint does not record checksums of the run's input "
                      "files (parsph before input records): they cannot be checked")
             else:
-                changes = changed_inputs(attrs["inputs"], input_checksums(case))
+                changes = changed_inputs(attrs["inputs"],
+                                         read_input_checksums(domain, case))
                 if changes and not accept_changed_inputs:
                     raise CaseError(f"{changes[0]}; restore it, or continue with it anyway "
                                     f"(another run than the one started) with "
