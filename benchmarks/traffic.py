@@ -7,8 +7,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from parsph.config import derive
-from parsph.parallel.decomposition import bisect, layout_counts, local_layer_work
+from parsph.kernels import FLUID, WALL
+from parsph.parallel.decomposition import (CellCensus, bisect, layout_counts, local_layer_work,
+                                          particle_work)
 from parsph.simulation import build_solver
 
 REDUCTIONS = ("allmax", "allmax_each", "allmin", "allsum", "exact_sums", "from_owners",
@@ -68,10 +72,13 @@ def initial_cells(case):
     walls, _, fluid = case_setup.tank_geometry(case)
     motion = case_setup.build_motion(case)
     grid = case_setup.build_grid(case, derive(case), motion)
-    return (grid, *case_setup.initial_cells(grid, motion, fluid, walls))
+    kind = np.concatenate([np.full(len(fluid), FLUID, np.int8),
+                           np.full(len(walls), WALL, np.int8)])
+    coords = grid.cell_coords(motion.place(np.concatenate([fluid, walls]), 0.0)[0])
+    return grid, coords, particle_work(kind, grid.dim)
 
 
 def layout(grid, coords, work, ranks, method):
     """(blocks, LayoutCounts) of `ranks` ranks by `method`."""
     blocks = bisect(grid.counts, ranks, local_layer_work(coords, work), method)
-    return blocks, layout_counts(blocks, grid.counts, coords, work)
+    return blocks, layout_counts(blocks, grid.counts, CellCensus.of_particles(coords, work))

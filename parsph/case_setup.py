@@ -1,21 +1,23 @@
 """From a validated case to the initial particles, the tank motion and the domain."""
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
 
 from . import geometry, geometry3d
-from .config import (Case, CaseError, Derived, case_dim, lattice_extent, resolve_path,
+from .config import (Case, CaseError, Derived, case_dim, resolve_path,
                      tank_bottom)
 from .config import derive as case_derive
 from .counting import count_particles
 from .hull import extreme_points
 from .kernels import FLUID, WALL
+from .lattice import initial_lattice
 from .motion import Harmonic, RollTable
 from .neighbors import CellGrid
-from .parallel.decomposition import (DecompositionError, bisect, check_capacity,
-                                     layout_counts, local_layer_work, particle_work)
+from .parallel.decomposition import (PARTICLE_WORK, CellCensus, DecompositionError, bisect,
+                                     check_capacity, layout_counts)
 from .particles import ParticleSet
 from .rigid_motion import RigidMotion
 from .sensors import probe_faces
@@ -57,80 +59,65 @@ def build_motion(case: Case) -> RigidMotion:
 
 
 def tank_geometry(case: Case):
-    """Wall particles (pos, normal) and fluid positions, tank frame, (n, D) arrays."""
-    tk, fl, dp = case.tank, case.fluid, case.particles.dp
-    extent = lattice_extent(case)
-    try:
-        if tk.shape == "rectangular":
-            xl = case.tank.x_left
-            length, height = extent
-            walls, normals = geometry.rectangular_tank_walls(
-                xl, xl + length, 0.0, height, dp, tk.wall_layers, tk.closed_top)
-            x_right = xl + (fl.column_width if fl.fill == "column" else length)
-            fluid = geometry.fill_rectangle(xl, x_right, 0.0, fl.depth, dp)
-        elif tk.shape == "circular":
-            cx, cz = tk.centre
-            walls, normals = geometry.circular_tank_walls(cx, cz, tk.radius, dp, tk.wall_layers)
-            fluid = geometry.fill_circle(cx, cz, tk.radius, dp, (cz - tk.radius) + fl.depth)
-        elif tk.shape == "box":
-            length, breadth, height = extent
-            lo = (tk.x_left, tk.y_front, 0.0)
-            hi = (tk.x_left + length, tk.y_front + breadth, height)
-            walls, normals = geometry3d.box_tank_walls(lo, hi, dp, tk.wall_layers,
-                                                       tk.closed_top)
-            x_right = tk.x_left + (fl.column_width if fl.fill == "column" else length)
-            fluid = geometry3d.fill_box(lo, (x_right, hi[1], fl.depth), dp)
-        else:
-            cx, cz = tk.centre
-            (breadth,) = extent
-            walls, normals = geometry3d.cylinder_tank_walls(
-                cx, cz, tk.radius, tk.y_front, tk.y_front + breadth, dp, tk.wall_layers)
-            fluid = geometry3d.fill_cylinder(cx, cz, tk.radius, tk.y_front,
-                                             tk.y_front + breadth, dp,
-                                             (cz - tk.radius) + fl.depth)
-        for i, ob in enumerate(case.obstacles):
-            pos, nrm, lo, hi = geometry3d.obstacle_box_walls(
-                ob.lo, ob.hi, dp, tk.wall_layers, floor_z=tank_bottom(case))
-            walls = np.concatenate([walls, pos])
-            normals = np.concatenate([normals, nrm])
-            fluid = geometry3d.remove_inside(fluid, lo, hi, 0.5 * dp * (1 - 1e-9))
-    except ValueError as e:
-        raise CaseError(f"tank: {e}") from None
-    if len(fluid) == 0:
-        raise CaseError("fluid: the fill produces no fluid particles (check fluid.depth "
-                        "against particles.dp)")
-    return walls, normals, fluid
+    """Wall particles (pos, normal) and fluid positions, tank frame, (n, D) arrays: all
+    the initial particles (parsph.lattice makes any range of them)."""
+    lat = initial_lattice(case)
+    walls, normals = lat.wall_particles(0, lat.walls.total)
+    return walls, normals, lat.fluid_positions(0, lat.n_fluid)
 
 
 def check_case_inputs(case: Case, ranks: int = 1, initial: bool = True) -> None:
     """Everything about a case that can be wrong beyond its keys (the motion table, the
     fill, more MPI ranks than the cells can be shared between), checked before a run
-    creates any file: CaseError naming the key or quantity. `initial` False (a restart):
-    the particles of t = 0 are not built; the fill and the tank are checked by their
-    counts (counting.count_particles: the same one-line errors), the ranks against the
-    cell count of the grid (check_ranks), since a restart cuts its boxes from the
-    checkpoint's particles (a cut that fails there is refused by build_solver)."""
+    creates any file: CaseError naming the key or quantity. No particle is kept: the
+    tank and the fill are checked by their lattice plans and counts (parsph.lattice), the
+    ranks against the grid's cells (check_ranks) and, at t = 0 (`initial`), against the
+    cut of the initial particles' census (plan_layout). A restart cuts its boxes from
+    the checkpoint's particles (a cut that fails there is refused by build_solver)."""
     d = case_derive(case)
     probe_faces(case, d.h)   # a sensor face or offset needs its probe on a wall
     motion = build_motion(case)
-    if not initial:
-        count_particles(case)
-        check_ranks(case, build_grid(case, d, motion), ranks)
-        return
-    walls, _, fluid = tank_geometry(case)
+    count_particles(case)
+    lattice = initial_lattice(case)
     grid = build_grid(case, d, motion)
-    if ranks > 1:
-        plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls), ranks,
+    check_ranks(case, grid, ranks)
+    if initial and ranks > 1:
+        plan_layout(case, grid, initial_census(case, grid, motion, lattice), ranks,
                     with_counts=False)
 
 
-def initial_cells(grid: CellGrid, motion: RigidMotion, fluid: np.ndarray, walls: np.ndarray):
-    """(cell coordinates, work units) of the tank-frame fluid and wall points at t = 0:
-    what the MPI domain's first sort cuts the boxes from."""
-    kind = np.concatenate([np.full(len(fluid), FLUID, np.int8),
-                           np.full(len(walls), WALL, np.int8)])
-    coords = grid.cell_coords(motion.place(np.concatenate([fluid, walls]), 0.0)[0])
-    return coords, particle_work(kind, grid.dim)
+def initial_census(case: Case, grid: CellGrid, motion: RigidMotion, lattice=None):
+    """CellCensus (parallel.decomposition) of the particles at t = 0, world frame: what
+    the MPI domain's first sort cuts the boxes from. Made block by block (parsph.lattice):
+    memory for the occupied cells and one block, not for the particles."""
+    lat = lattice or initial_lattice(case)
+    corners = np.array(list(itertools.product(*zip(*_hull_box(case)))))
+    cells = np.stack(grid.cell_coords(motion.place(corners, 0.0)[0]))
+    # (the placed box's corners bound the placed particles up to round-off: a cell more)
+    lo = np.maximum(cells.min(axis=1) - 1, 0)
+    hi = np.minimum(cells.max(axis=1) + 2, np.asarray(grid.counts))
+    shape = tuple(int(v) for v in hi - lo)
+    size = int(np.prod(shape))
+    particles = np.zeros(size, np.int64)
+    work = np.zeros(size, np.int64)
+    fluid_units, wall_units = PARTICLE_WORK[grid.dim]
+    for blocks, units in ((lat.fluid, fluid_units), (lat.walls, wall_units)):
+        for build in blocks.builds:
+            coords = grid.cell_coords(motion.place(build()[0], 0.0)[0])
+            if any(np.any((c < a) | (c >= b)) for c, a, b in zip(coords, lo, hi)):
+                raise RuntimeError("initial_census: a particle outside the box of its "
+                                   "tank's corners")
+            counts = np.bincount(np.ravel_multi_index(
+                tuple(c - a for c, a in zip(coords, lo)), shape), minlength=size)
+            particles += counts
+            work += units * counts
+    return CellCensus(lo, particles.reshape(shape), work.reshape(shape))
+
+
+def _hull_box(case: Case):
+    """(lo, hi) per axis of the initial particles (tank frame), from hull.extreme_points."""
+    points = extreme_points(case)
+    return points.min(axis=0), points.max(axis=0)
 
 
 def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
@@ -139,16 +126,15 @@ def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
                      f"(particles.dp sets the cell grid)")
 
 
-def plan_layout(case: Case, grid: CellGrid, coords, work, ranks: int, with_counts=True):
-    """(blocks, layout counts or None) of `ranks` ranks sharing particles in the cells
-    `coords` with work units `work` (initial_cells) by the case's parallel.decomposition.
-    CaseError if the grid cannot be shared that way."""
+def plan_layout(case: Case, grid: CellGrid, census, ranks: int, with_counts=True):
+    """(blocks, layout counts or None) of `ranks` ranks sharing the particles of `census`
+    (a CellCensus: initial_census) by the case's parallel.decomposition. CaseError if the
+    grid cannot be shared that way."""
     try:
-        blocks = bisect(grid.counts, ranks, local_layer_work(coords, work),
-                        case.parallel.decomposition)
+        blocks = bisect(grid.counts, ranks, census.layer_work, case.parallel.decomposition)
     except DecompositionError as e:
         raise decomposition_refused(case, e) from None
-    return blocks, layout_counts(blocks, grid.counts, coords, work) if with_counts else None
+    return blocks, layout_counts(blocks, grid.counts, census) if with_counts else None
 
 
 def check_ranks(case: Case, grid: CellGrid, ranks: int) -> None:
@@ -162,16 +148,24 @@ def check_ranks(case: Case, grid: CellGrid, ranks: int) -> None:
         raise decomposition_refused(case, e) from None
 
 
-def build_particles(case: Case, d: Derived) -> ParticleSet:
-    """Initial state in the tank frame = world frame at t = 0 (motion starts from rest)."""
-    walls, normals, fluid = tank_geometry(case)
+def build_particles(case: Case, d: Derived, start: int = 0, stop: int | None = None,
+                    lattice=None) -> ParticleSet:
+    """The initial particles of global ids [start, stop) (default: all), tank frame =
+    world frame at t = 0 (motion starts from rest): only the lattice blocks they lie in
+    are built (parsph.lattice), every value the same bits as in the whole set."""
+    lat = lattice or initial_lattice(case)
+    n_fluid = lat.n_fluid
+    stop = lat.n_total if stop is None else min(int(stop), lat.n_total)
+    start = min(max(int(start), 0), stop)
+    fluid = lat.fluid_positions(start, min(stop, n_fluid))
+    walls, normals = lat.wall_particles(max(start - n_fluid, 0), max(stop - n_fluid, 0))
     ph = case.physics
     nf, nw = len(fluid), len(walls)
     n = nf + nw
     pos = np.concatenate([fluid, walls])
     rho = np.empty(n)
     surface = tank_bottom(case) + case.fluid.depth
-    if d.g_abs > 0:
+    if d.g_abs > 0 and nf:
         rho[:nf] = geometry.hydrostatic_density(fluid[:, -1], surface, ph.rho0, d.g_abs, d.B,
                                                 ph.gamma)
     else:
@@ -194,9 +188,9 @@ def build_particles(case: Case, d: Derived) -> ParticleSet:
     kind[:nf] = FLUID
     normal_ref = np.zeros((n, d.dim))
     normal_ref[nf:] = normals
-    return ParticleSet(gid=np.arange(n, dtype=np.int64), kind=kind, pos=pos, vel=vel, rho=rho,
-                       mass=np.full(n, d.mass), psi=np.zeros(n), pos_ref=pos.copy(),
-                       normal_ref=normal_ref)
+    return ParticleSet(gid=np.arange(start, stop, dtype=np.int64), kind=kind, pos=pos,
+                       vel=vel, rho=rho, mass=np.full(n, d.mass), psi=np.zeros(n),
+                       pos_ref=pos.copy(), normal_ref=normal_ref)
 
 
 def build_grid(case: Case, d: Derived, motion: RigidMotion, points=None) -> CellGrid:

@@ -73,8 +73,7 @@ def _parser():
 def cmd_info(args):
     import numba
 
-    from .case_setup import (build_grid, build_motion, check_ranks, initial_cells,
-                             plan_layout, tank_geometry)
+    from .case_setup import build_grid, build_motion, check_ranks, initial_census, plan_layout
     from .config import lattice_rounding
     from .counting import count_particles
     from .kernels.wendland import kernel_constants
@@ -106,10 +105,7 @@ def cmd_info(args):
     if args.ranks is not None:    # (before any output: a rank count that fails prints none)
         check_ranks(case, grid, args.ranks)
         if unbuildable is None:
-            walls, _, fluid = tank_geometry(case)
-            layout = plan_layout(case, grid, *initial_cells(grid, motion, fluid, walls),
-                                 args.ranks)
-            del walls, fluid
+            layout = plan_layout(case, grid, initial_census(case, grid, motion), args.ranks)
     print(resolved_case_toml(case))
     n = counts.total
     dt_est = d.dt_sound

@@ -260,10 +260,34 @@ def _inside_range(coords, lo, hi, margin):
 
 
 def carved_points(case: Case, lattice: FluidLattice) -> int:
-    """Fluid lattice points inside the union of the obstacles' carving boxes (each one
-    the represented box grown by carve_margin): the obstacles' index ranges cut the z
-    rows and the y slices into pieces on which the same obstacles apply; on each, the x
-    ranges are merged and intersected with every row's own range."""
+    """Fluid lattice points inside the union of the obstacles' carving boxes."""
+    return sum((y1 - y0) * int(per_row.sum())
+               for _, _, y0, y1, per_row in _carved_pieces(case, lattice))
+
+
+def carved_per_plane(case: Case, lattice: FluidLattice) -> np.ndarray:
+    """Carved fluid points per z row (2-D) or z plane (3-D), int64 (len(zs),)."""
+    out = np.zeros(len(lattice.zs), np.int64)
+    for z0, z1, y0, y1, per_row in _carved_pieces(case, lattice):
+        out[z0:z1] += (y1 - y0) * per_row
+    return out
+
+
+def carved_per_slice(case: Case, lattice: FluidLattice) -> np.ndarray:
+    """Carved fluid points per y slice, int64 (len(ys),)."""
+    out = np.zeros(len(lattice.ys), np.int64)
+    for _, _, y0, y1, per_row in _carved_pieces(case, lattice):
+        out[y0:y1] += int(per_row.sum())
+    return out
+
+
+def _carved_pieces(case: Case, lattice: FluidLattice):
+    """The fluid lattice points inside the union of the obstacles' carving boxes (each
+    one the represented box grown by carve_margin), as pieces (z0, z1, y0, y1, per_row):
+    the rows z0..z1 of every y slice y0..y1 lose per_row[z - z0] points each. The
+    obstacles' index ranges cut the z rows and the y slices into pieces on which the same
+    obstacles apply; on each, the x ranges are merged and intersected with every row's
+    own range."""
     margin = carve_margin(case.particles.dp)
     boxes = []
     for ob in case.obstacles:
@@ -272,7 +296,6 @@ def carved_points(case: Case, lattice: FluidLattice) -> int:
                   for d, c in enumerate((lattice.xs, lattice.ys, lattice.zs))]
         if all(b > a for a, b in ranges):
             boxes.append(ranges)
-    carved = 0
     for z0, z1 in _pieces([b[2] for b in boxes], len(lattice.zs)):
         over_z = [b for b in boxes if b[2][0] <= z0 and z1 <= b[2][1]]
         if not over_z:
@@ -282,8 +305,7 @@ def carved_points(case: Case, lattice: FluidLattice) -> int:
             xs = _merged([b[0] for b in over_z if b[1][0] <= y0 and y1 <= b[1][1]])
             per_row = sum(np.clip(np.minimum(stop, b) - np.maximum(first, a), 0, None)
                           for a, b in xs)
-            carved += (y1 - y0) * int(np.sum(per_row))
-    return carved
+            yield z0, z1, y0, y1, np.broadcast_to(np.asarray(per_row, np.int64), (z1 - z0,))
 
 
 def _pieces(ranges, n):

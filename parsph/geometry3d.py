@@ -12,6 +12,7 @@ parameters raise ``ValueError`` naming the offending quantity.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -109,6 +110,14 @@ def box_tank_walls(lo, hi, dp, layers, closed_top=True):
     clamp being the projection onto the closed interior box (face normal
     beside a face, diagonal in the edge and corner blocks).
     """
+    return concatenate_blocks(box_wall_blocks(lo, hi, dp, layers, closed_top))
+
+
+def box_wall_blocks(lo, hi, dp, layers, closed_top=True):
+    """The particles of ``box_tank_walls`` plane by plane (z index from -layers up): a
+    list of (count, build), build() giving that plane's (pos, normal), so that a part of
+    the walls is made without the rest (parsph.lattice); the planes concatenated are
+    ``box_tank_walls``."""
     lo, hi = _box(lo, hi)
     dp = _positive("dp", dp)
     nl = _layers(layers)
@@ -118,14 +127,26 @@ def box_tank_walls(lo, hi, dp, layers, closed_top=True):
     plane = np.column_stack([I.ravel(), J.ravel()])                 # y slowest, x fastest
     hole = (plane[:, 0] >= 0) & (plane[:, 0] < n[0]) & (plane[:, 1] >= 0) & (plane[:, 1] < n[1])
     ring = plane[~hole]
+
+    def build(ij, k):
+        pos = np.ascontiguousarray(
+            lattice_points(lo, np.column_stack([ij, np.full(len(ij), k)]), dp),
+            dtype=np.float64)
+        return pos, _unit(np.clip(pos, lo, hi) - pos)
+
     top = n[2] + nl if closed_top else n[2]
     blocks = []
     for k in range(-nl, top):
         ij = ring if 0 <= k < n[2] else plane
-        blocks.append(np.column_stack([ij, np.full(len(ij), k)]))
-    pos = np.ascontiguousarray(lattice_points(lo, np.concatenate(blocks), dp),
-                               dtype=np.float64)
-    return pos, _unit(np.clip(pos, lo, hi) - pos)
+        blocks.append((len(ij), functools.partial(build, ij, k)))
+    return blocks
+
+
+def concatenate_blocks(blocks):
+    """(pos, normal) of all the (count, build) blocks of a wall, in order."""
+    parts = [build() for _, build in blocks]
+    return (np.ascontiguousarray(np.concatenate([p for p, _ in parts]), dtype=np.float64),
+            np.ascontiguousarray(np.concatenate([nrm for _, nrm in parts]), dtype=np.float64))
 
 
 def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
@@ -148,6 +169,14 @@ def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
     region: towards the axis on the side wall (y component 0), ±y into the
     liquid on the end plates inside the radius, diagonal beyond it.
     """
+    return concatenate_blocks(cylinder_wall_blocks(centre_x, centre_z, radius, y0, y1, dp,
+                                                   layers))
+
+
+def cylinder_wall_blocks(centre_x, centre_z, radius, y0, y1, dp, layers):
+    """The particles of ``cylinder_tank_walls`` as (count, build) blocks (build() gives
+    the block's (pos, normal)): the side wall slice by slice, then the plates one by one;
+    concatenated, ``cylinder_tank_walls``."""
     cx, cz = _finite("centre_x", centre_x), _finite("centre_z", centre_z)
     radius = _positive("radius", radius)
     y0, y1 = _ordered("y0", y0, "y1", y1)
@@ -157,29 +186,32 @@ def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
 
     ring_pos, ring_nrm = circular_tank_walls(cx, cz, radius, dp, nl)
     m = len(ring_pos)
-    ys = np.repeat(lattice_points(y0, np.arange(ny), dp), m)
-    side = np.column_stack([np.tile(ring_pos[:, 0], ny), ys, np.tile(ring_pos[:, 1], ny)])
-    side_nrm = np.column_stack([np.tile(ring_nrm[:, 0], ny), np.zeros(ny * m),
-                                np.tile(ring_nrm[:, 1], ny)])
+
+    def side(y):
+        pos = np.column_stack([ring_pos[:, 0], np.full(m, y), ring_pos[:, 1]])
+        nrm = np.column_stack([ring_nrm[:, 0], np.zeros(m), ring_nrm[:, 1]])
+        return np.ascontiguousarray(pos), np.ascontiguousarray(nrm)
 
     r_out = radius + nl * dp
     half = _offsets(_count(r_out, dp), dp)
     offs = np.concatenate([-half[::-1], half])
     OZ, OX = np.meshgrid(offs, offs, indexing="ij")
     keep = np.hypot(OX, OZ).ravel() <= r_out + _TOL * dp
-    ox, oz = OX.ravel()[keep], OZ.ravel()[keep]
+    px, pz = cx + OX.ravel()[keep], cz + OZ.ravel()[keep]
+
+    def plate(y):
+        pos = np.ascontiguousarray(np.column_stack([px, np.full(len(px), y), pz]))
+        # clamp-projection onto the closed cylinder
+        r = np.hypot(pos[:, 0] - cx, pos[:, 2] - cz)
+        s = np.minimum(1.0, radius / r)
+        clamped = np.column_stack([cx + (pos[:, 0] - cx) * s, np.clip(pos[:, 1], y0, y1),
+                                   cz + (pos[:, 2] - cz) * s])
+        return pos, _unit(clamped - pos)
+
     off = _offsets(nl, dp)
-    plates = np.column_stack([np.tile(cx + ox, 2 * nl),
-                              np.repeat(np.concatenate([y0 - off, y1 + off]), len(ox)),
-                              np.tile(cz + oz, 2 * nl)])
-    # clamp-projection onto the closed cylinder
-    r = np.hypot(plates[:, 0] - cx, plates[:, 2] - cz)
-    s = np.minimum(1.0, radius / r)
-    clamped = np.column_stack([cx + (plates[:, 0] - cx) * s, np.clip(plates[:, 1], y0, y1),
-                               cz + (plates[:, 2] - cz) * s])
-    pos = np.ascontiguousarray(np.concatenate([side, plates]), dtype=np.float64)
-    normal = np.concatenate([side_nrm, _unit(clamped - plates)])
-    return pos, np.ascontiguousarray(normal, dtype=np.float64)
+    return ([(m, functools.partial(side, y)) for y in lattice_points(y0, np.arange(ny), dp)]
+            + [(len(px), functools.partial(plate, y))
+               for y in np.concatenate([y0 - off, y1 + off])])
 
 
 def obstacle_lattice_box(lo, hi, dp, resting):
@@ -222,6 +254,14 @@ def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
     (one particle thick: opposite faces equally near) the first nearest face
     in the order -x, +x, -y, +y, -z, +z is used.
     """
+    blocks, rep_lo, rep_hi = obstacle_wall_blocks(lo, hi, dp, layers, floor_z)
+    return (*concatenate_blocks(blocks), rep_lo, rep_hi)
+
+
+def obstacle_wall_blocks(lo, hi, dp, layers, floor_z=None):
+    """(blocks, represented_lo, represented_hi) of ``obstacle_box_walls``: its particles
+    as (count, build) blocks, one z layer of the obstacle's lattice each (build() gives
+    the layer's (pos, normal)); concatenated, ``obstacle_box_walls``."""
     lo, hi = _box(lo, hi)
     dp = _positive("dp", dp)
     nl = _layers(layers)
@@ -232,30 +272,42 @@ def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
             raise ValueError(f"floor_z must be <= lo[2] (obstacle bottom), got "
                              f"floor_z={fz}, lo[2]={lo[2]}")
         resting = abs(fz - lo[2]) <= _TOL * dp
-
     n, rep_lo, rep_hi = obstacle_lattice_box(lo, hi, dp, resting)
-
-    K, J, I = np.meshgrid(np.arange(n[2]), np.arange(n[1]), np.arange(n[0]), indexing="ij")
-    idx = np.column_stack([I.ravel(), J.ravel(), K.ravel()])
-    faces, outward = [], []                   # depth (in particles) below each liquid face
+    J, I = np.meshgrid(np.arange(n[1]), np.arange(n[0]), indexing="ij")
+    plane = np.column_stack([I.ravel(), J.ravel()])        # y slowest, x fastest
+    outward = []
     for d in range(3):
         for sign in (-1, 1):
-            if d == 2 and sign < 0 and resting:
-                continue
-            faces.append(idx[:, d] if sign < 0 else n[d] - 1 - idx[:, d])
-            e = np.zeros(3)
-            e[d] = sign
-            outward.append(e)
-    depth = np.stack(faces)                   # (faces, points), integers
-    dmin = depth.min(axis=0)
-    keep = dmin < nl
-    nearest = (depth[:, keep] == dmin[keep]).astype(np.float64)
+            if not (d == 2 and sign < 0 and resting):
+                e = np.zeros(3)
+                e[d] = sign
+                outward.append(e)
     outward = np.asarray(outward)
-    s = nearest.T @ outward
-    flat = np.linalg.norm(s, axis=1) < 0.5    # components are integers
-    s[flat] = outward[np.argmax(nearest[:, flat], axis=0)]
-    pos = np.ascontiguousarray(lattice_points(rep_lo, idx[keep], dp), dtype=np.float64)
-    return pos, _unit(s), rep_lo, rep_hi
+
+    def build(k):
+        idx = np.column_stack([plane, np.full(len(plane), k)])
+        faces = []                            # depth (in particles) below each liquid face
+        for d in range(3):
+            for sign in (-1, 1):
+                if not (d == 2 and sign < 0 and resting):
+                    faces.append(idx[:, d] if sign < 0 else n[d] - 1 - idx[:, d])
+        depth = np.stack(faces)               # (faces, points), integers
+        dmin = depth.min(axis=0)
+        keep = dmin < nl
+        nearest = (depth[:, keep] == dmin[keep]).astype(np.float64)
+        s = nearest.T @ outward
+        flat = np.linalg.norm(s, axis=1) < 0.5    # components are integers
+        s[flat] = outward[np.argmax(nearest[:, flat], axis=0)]
+        pos = np.ascontiguousarray(lattice_points(rep_lo, idx[keep], dp), dtype=np.float64)
+        return pos, _unit(s)
+
+    core = max(0, n[0] - 2 * nl) * max(0, n[1] - 2 * nl)
+    blocks = []
+    for k in range(n[2]):
+        below = n[2] if resting else k        # layers to the nearest z face
+        full = min(below, n[2] - 1 - k) < nl
+        blocks.append((n[0] * n[1] - (0 if full else core), functools.partial(build, k)))
+    return blocks, rep_lo, rep_hi
 
 
 # --------------------------------------------------------------------------- #

@@ -11,6 +11,7 @@ from pathlib import Path
 from . import __version__, provenance
 from .case_setup import (build_grid, build_motion, build_particles, check_case_inputs,
                          decomposition_refused)
+from .lattice import initial_lattice
 from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
                      lattice_rounding, to_toml)
 from .counting import carved_by_obstacles
@@ -162,21 +163,31 @@ def check_memory(case: Case, domain) -> None:
 
 
 def build_solver(case: Case, domain=None, checkpoint=None):
-    """The Solver at t = 0, or continuing from `checkpoint` = (this rank's rows, attrs)."""
+    """The Solver at t = 0 (each rank builds 1/P of the initial particles: parsph.lattice),
+    or continuing from `checkpoint` = (this rank's rows, attrs)."""
     domain = domain or make_domain()
     d = derive(case)
     motion = build_motion(case)
     grid = build_grid(case, d, motion)   # from the case alone, the same bits as from t = 0
     domain.set_grid(grid, case.parallel.decomposition, case.parallel.rebalance_threshold)
     if checkpoint is None:
-        return Solver(case, d, build_particles(case, d), motion, domain)
+        if domain.size == 1:
+            return Solver(case, d, build_particles(case, d), motion, domain)
+        # each rank makes an equal share of the global ids; the first sort cuts the boxes
+        # from the work summed over the ranks and migrates (as from a checkpoint's slices)
+        lattice = initial_lattice(case)
+        n, r, size = lattice.n_total, domain.rank, domain.size
+        share = build_particles(case, d, n * r // size, n * (r + 1) // size, lattice)
+        try:
+            return Solver(case, d, share, motion, domain)
+        except DecompositionError as e:
+            raise decomposition_refused(case, e) from None
     rows, a = checkpoint
     stored = int(a.get("dim", 2))
     if stored != d.dim or (len(rows["pos"]) and rows["pos"].shape[1] != d.dim):
         raise StateFileError(f"the checkpoint holds a {stored}-D state but the case is "
                              f"{d.dim}-D (tank.shape = {case.tank.shape!r}); the dimension "
                              f"cannot change on restart")
-    domain.start_distributed()
     try:    # (the first sort cuts the boxes from the global work: the same on every rank)
         s = Solver(case, d, ParticleSet(**rows), motion, domain, time=a["time"],
                    step=a["step"], dt=a["dt_next"], rhoref=a["rhoref"], n_lost=a["n_lost"],

@@ -1,5 +1,5 @@
 """Particle counts by lattice arithmetic (parsph.counting) against the geometry that
-case_setup.tank_geometry builds: every case file, off-lattice spacings, and the edge
+the whole-set geometry functions build (tests/lattice_cases.reference_geometry): every case file, off-lattice spacings, and the edge
 cases (obstacles overlapping the fluid or each other, the cylinder, an open top, a
 column fill); and a case of 5.6e9 particles counted without allocating it."""
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 from parsph.case_setup import tank_geometry
 from parsph.config import CaseError, case_from_dict, load_case
 from parsph.counting import count_particles
-from lattice_cases import OVERLAPS, cylinder
+from lattice_cases import OVERLAPS, cylinder, reference_geometry
 
 ROOT = Path(__file__).resolve().parent.parent
 RUNS = ROOT / "runs"
@@ -20,7 +20,7 @@ CASES = sorted(RUNS.glob("*.toml")) + sorted((ROOT / "tests" / "cases").glob("*.
 
 
 def built(case):
-    walls, _, fluid = tank_geometry(case)
+    walls, _, fluid = reference_geometry(case)
     return len(fluid), len(walls)
 
 

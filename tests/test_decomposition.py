@@ -5,8 +5,8 @@ packed rows of a message come back bit for bit."""
 import numpy as np
 import pytest
 
-from parsph.parallel.decomposition import (DecompositionError, bisect, in_box, layout_counts,
-                                           local_layer_work)
+from parsph.parallel.decomposition import (CellCensus, DecompositionError, bisect, in_box,
+                                           layout_counts, local_layer_work)
 from parsph.parallel.packing import RowPacker
 
 
@@ -49,7 +49,7 @@ def test_cuts_split_the_work_floor_and_ceil():
                           (6, [0, 10, 20, 30, 40, 50, 60])):
         blocks = bisect(counts, ranks, local_layer_work(cells, work), "slabs")
         assert sorted(set(blocks.lo[:, 0]) | {60}) == x_cuts
-        lc = layout_counts(blocks, counts, cells, work)
+        lc = layout_counts(blocks, counts, CellCensus.of_particles(cells, work))
         assert lc.imbalance == 1.0
 
 
@@ -60,7 +60,7 @@ def test_rcb_cuts_the_longest_axis_and_balances_weighted_work():
     cells = all_cells(counts)
     work = np.where((cells[0] < 20) & (cells[1] < 20), 4, 1).astype(np.int64)
     rcb = bisect(counts, 4, local_layer_work(cells, work), "rcb")
-    lc = layout_counts(rcb, counts, cells, work)
+    lc = layout_counts(rcb, counts, CellCensus.of_particles(cells, work))
     largest_layer = 4 * 20
     assert lc.work.max() - lc.work.sum() / 4 <= largest_layer
     assert rcb.axis[0] == 0                    # x first: a tie goes to the lower axis
@@ -77,7 +77,7 @@ def test_halos_reach_edges_and_corners():
     assert sorted(map(tuple, blocks.hi.tolist())) == [(10, 10), (10, 20), (20, 10), (20, 20)]
     for r in range(4):
         assert len(blocks.neighbours(r, counts)) == 3
-    lc = layout_counts(blocks, counts, cells, work)
+    lc = layout_counts(blocks, counts, CellCensus.of_particles(cells, work))
     # each box receives the ring of cells around it inside the grid: 2 strips of 10 and a
     # corner cell
     assert list(lc.halo) == [21, 21, 21, 21]

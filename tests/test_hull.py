@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parsph.case_setup import (build_grid, build_motion, check_ranks, initial_cells,
+from parsph.case_setup import (build_grid, build_motion, check_ranks, initial_census,
                                plan_layout, tank_geometry)
 from parsph.config import (CaseError, apply_overrides, case_dim, case_from_dict, derive,
                            load_case, read_case_raw)
@@ -219,13 +219,12 @@ def test_check_ranks_refuses_what_no_particles_can_share(path, dp, method):
     case = load_case(RUNS / path, [f"particles.dp={dp}", f"parallel.decomposition={method!r}"])
     motion = build_motion(case)
     grid = build_grid(case, derive(case), motion)
-    walls, _, fluid = tank_geometry(case)
-    cells = initial_cells(grid, motion, fluid, walls)
+    census = initial_census(case, grid, motion)
     capacity = grid.ncx if method == "slabs" else grid.n_cells
     for ranks in sorted({*range(2, capacity + 3, max(1, capacity // 20)), capacity,
                          capacity + 1}):
         try:
-            plan_layout(case, grid, *cells, ranks, with_counts=False)
+            plan_layout(case, grid, census, ranks, with_counts=False)
             initial = None
         except CaseError as e:
             initial = str(e)

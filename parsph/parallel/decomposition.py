@@ -253,21 +253,24 @@ class LayoutCounts:
 
 class CellSums:
     """Sums over boxes of cells of a per-cell quantity, each in 2^D lookups (a summed-area
-    table: S[i, j, k] = the sum over the cells below (i, j, k) on every axis)."""
+    table: S[i, j, k] = the sum over the cells below (i, j, k) on every axis), over the
+    box of cells from `lo` that `per_cell` covers (cells beyond it hold nothing)."""
 
-    def __init__(self, counts, coords, values=None):
-        counts = tuple(int(c) for c in counts)
-        flat = np.ravel_multi_index(tuple(np.asarray(c, np.int64) for c in coords), counts)
-        per_cell = np.bincount(flat, weights=values, minlength=int(np.prod(counts)))
-        table = np.zeros(tuple(c + 1 for c in counts), np.int64)
-        table[tuple(slice(1, None) for _ in counts)] = per_cell.reshape(counts).astype(np.int64)
-        for axis in range(len(counts)):
+    def __init__(self, per_cell, lo):
+        per_cell = np.asarray(per_cell, np.int64)
+        self.lo = np.asarray(lo, np.int64)
+        self.hi = self.lo + per_cell.shape
+        table = np.zeros(tuple(c + 1 for c in per_cell.shape), np.int64)
+        table[tuple(slice(1, None) for _ in per_cell.shape)] = per_cell
+        for axis in range(per_cell.ndim):
             np.cumsum(table, axis=axis, out=table)
         self.table = table
 
     def box(self, lo, hi):
         """Sum over the cells lo <= cell < hi (an empty box: 0)."""
-        if np.any(np.asarray(hi) <= np.asarray(lo)):
+        lo = np.maximum(np.asarray(lo, np.int64), self.lo) - self.lo
+        hi = np.minimum(np.asarray(hi, np.int64), self.hi) - self.lo
+        if np.any(hi <= lo):
             return 0
         total = 0
         dim = len(lo)
@@ -283,13 +286,58 @@ class CellSums:
         return total
 
 
-def layout_counts(blocks, counts, coords, work):
-    """Owned, halo and sent particles per rank of `blocks` for particles in the cells
-    `coords` with work `work`: the figures `parsph info --ranks` and
-    benchmarks/scaling.py print, computed on one process (per-cell sums: any P)."""
+class CellCensus:
+    """Particles and work units per cell of the grid, held over the box of cells from
+    `lo` that the arrays cover (the occupied cells; none beyond): what the bisection and
+    the layout figures need of the particles at t = 0, without the particles."""
+
+    def __init__(self, lo, particles, work):
+        self.lo = np.asarray(lo, np.int64)
+        self.particles = np.asarray(particles, np.int64)
+        self.work = np.asarray(work, np.int64)
+
+    @classmethod
+    def of_particles(cls, coords, work):
+        """The census of particles in the cells `coords` (one int array per axis) with
+        int64 work units `work`."""
+        coords = [np.asarray(c, np.int64) for c in coords]
+        if not len(coords[0]):
+            return cls(np.zeros(len(coords), np.int64), np.zeros((0,) * len(coords)),
+                       np.zeros((0,) * len(coords)))
+        lo = np.array([c.min() for c in coords])
+        shape = tuple(int(c.max() - l + 1) for c, l in zip(coords, lo))
+        flat = np.ravel_multi_index(tuple(c - l for c, l in zip(coords, lo)), shape)
+        size = int(np.prod(shape))
+        return cls(lo, np.bincount(flat, minlength=size).reshape(shape),
+                   np.bincount(flat, weights=work, minlength=size).astype(np.int64)
+                   .reshape(shape))
+
+    def layer_work(self, requests):
+        """The `layer_work` of parallel.decomposition.bisect: for each request (lo, hi,
+        axis), the work in the box per layer along axis."""
+        out = []
+        hi_c = self.lo + self.work.shape
+        for lo, hi, axis in requests:
+            lo, hi = np.asarray(lo, np.int64), np.asarray(hi, np.int64)
+            layers = np.zeros(int(hi[axis] - lo[axis]), np.int64)
+            a, b = np.maximum(lo, self.lo), np.minimum(hi, hi_c)
+            if np.all(b > a):
+                sub = self.work[tuple(slice(int(s), int(e))
+                                      for s, e in zip(a - self.lo, b - self.lo))]
+                others = tuple(k for k in range(sub.ndim) if k != axis)
+                start = int(a[axis] - lo[axis])
+                layers[start:start + sub.shape[axis]] = sub.sum(axis=others)
+            out.append(layers)
+        return out
+
+
+def layout_counts(blocks, counts, census):
+    """Owned, halo and sent particles per rank of `blocks` for the particles of `census`
+    (a CellCensus): the figures `parsph info --ranks` and benchmarks/scaling.py print,
+    computed on one process (per-cell sums: any P)."""
     P = blocks.size
-    particles = CellSums(counts, coords)
-    units = CellSums(counts, coords, work)
+    particles = CellSums(census.particles, census.lo)
+    units = CellSums(census.work, census.lo)
     owned = np.array([particles.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
     owned_work = np.array([units.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
     halo = np.zeros(P, np.int64)

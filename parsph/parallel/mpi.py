@@ -54,7 +54,6 @@ class MPIDomain:
         self._send = {}
         self._recv = {}
         self._buffers = {}
-        self._distributed_start = False
 
     def set_grid(self, grid: CellGrid, decomposition=None, rebalance_threshold=None):
         """The global cell grid (a domain made without one can only do reductions and
@@ -140,12 +139,6 @@ class MPIDomain:
         """An HDF5 file opened by every rank together (h5py's 'mpio' driver)."""
         return h5py.File(path, mode, driver="mpio", comm=self.comm)
 
-    def start_distributed(self):
-        """The particles of the first sort are spread over the ranks in any way (a
-        restart reads its share of a checkpoint's rows): cut the boxes from the global
-        work and migrate, instead of cutting identical copies."""
-        self._distributed_start = True
-
     def owned(self, particles):
         return self.owned_mask
 
@@ -187,15 +180,6 @@ class MPIDomain:
     def _adopt(self, blocks):
         self.blocks = blocks
         self.peers = blocks.neighbours(self.rank, self.grid.counts)
-
-    def scatter_initial(self, particles):
-        """Every rank built the same initial particles: cut them (no reduction: each rank
-        holds them all) and keep this rank's box."""
-        coords = self._cells(particles)
-        self._adopt(self._cut(coords, particle_work(particles.kind, self.grid.dim), collective=False))
-        mine = np.flatnonzero(self.blocks.owner(coords) == self.rank)
-        particles.take(mine)
-        self.owned_mask = np.ones(particles.n, dtype=bool)
 
     def _work_per_rank(self, owner, work):
         local = np.bincount(owner, weights=work, minlength=self.size).astype(np.int64)
@@ -262,10 +246,10 @@ class MPIDomain:
         """Migrate owned particles to the rank of their cell (re-cutting the boxes when the
         imbalance passes the threshold), rebuild the halos, order owned + halo by
         (cell, gid), rebuild the cell ranges and the neighbour list of the owned particles."""
-        if self.blocks is None and self._distributed_start:
-            self.owned_mask = np.ones(particles.n, dtype=bool)   # cut below, then migrate
-        elif self.blocks is None:
-            self.scatter_initial(particles)
+        if self.blocks is None:
+            # the first sort: each rank holds some share of the particles (of the initial
+            # ones, or of a checkpoint's rows), all its own until the cut below
+            self.owned_mask = np.ones(particles.n, dtype=bool)
         keep = self.owned_mask & (particles.kind != LOST)
         if not keep.all():
             particles.take(np.flatnonzero(keep), carry)

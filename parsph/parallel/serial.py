@@ -92,9 +92,6 @@ class SerialDomain:
     def open_h5(self, path, mode):
         return h5py.File(path, mode)
 
-    def start_distributed(self):
-        """Nothing to distribute on one rank."""
-
     def owned(self, particles):
         """The particles this rank owns (an index usable on every field)."""
         return slice(0, particles.n)
