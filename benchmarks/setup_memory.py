@@ -9,16 +9,17 @@ interpreter + numba + LLVM baseline can be told from what the large case adds (w
 `--no-warm-up` it does not: the figures are then those of a plain run, the kernels loaded
 from numba's cache or compiled in its first step, and the baseline is the resident set
 after the imports). Then it
-builds the large case as `parsph run` does (simulation.build_solver): every rank builds
-the WHOLE case, then keeps its share. The set-up peak is the high-water mark (VmHWM)
-from the start of that build to the moment the rank's share is taken (MPI: the end of
-the first cut, MPIDomain.scatter_initial; one rank: the start of the first sort); the
-high-water mark is then reset (/proc/self/clear_refs) and the stepping peak measured
-over the first sort and `--steps` steps. One line per rank:
+builds the large case as `parsph run` does (simulation.build_solver): each of P ranks
+builds 1/P of the initial particles' global ids (parsph.lattice), and the first sort
+cuts the boxes and migrates every particle to its owner. The set-up peak is the
+high-water mark (VmHWM) from the start of that build to the start of the first sort;
+the high-water mark is then reset (/proc/self/clear_refs) and the stepping peak measured
+over the first sort (the migration, halos, neighbour list) and `--steps` steps. One
+line per rank:
 
-    rank R/P: N total, n local (owned + halo), n share at set-up (MPI: the rank's
-    owned particles, held beside the whole case), baseline MB, set-up peak MB, stepping
-    peak MB, set-up bytes per particle of N, stepping bytes per local particle,
+    rank R/P: N total, n local (owned + halo), n built (the rank's 1/P of the gids),
+    baseline MB, set-up peak MB, stepping peak MB, set-up bytes per particle built,
+    stepping bytes per local particle,
     neighbour-list entries per owned particle; then the address space (VmSize at the
     baseline, VmPeak at the set-up mark and at the end), which RLIMIT_AS (`ulimit -v`)
     limits: numpy's zero-filled arrays hold address space before they hold memory
@@ -67,26 +68,16 @@ def main():
 
     domain = make_domain()
     marks = {}
-    if hasattr(domain, "scatter_initial"):
-        take_share = domain.scatter_initial
+    first_sort = domain.sort
 
-        def scatter_then_mark(particles):
-            take_share(particles)
+    def mark_then_sort(particles, *a, **k):
+        if "setup" not in marks:
             marks["setup"] = status_bytes("VmHWM")
             marks["setup_vm"] = status_bytes("VmPeak")
-            marks["share"] = particles.n     # the rank's share, kept while N was held
+            marks["share"] = particles.n     # the rank's share of the gids, as built
             reset_peak()
-        domain.scatter_initial = scatter_then_mark
-    else:
-        first_sort = domain.sort
-
-        def mark_then_sort(*a, **k):
-            if "setup" not in marks:
-                marks["setup"] = status_bytes("VmHWM")
-                marks["setup_vm"] = status_bytes("VmPeak")
-                reset_peak()
-            return first_sort(*a, **k)
-        domain.sort = mark_then_sort
+        return first_sort(particles, *a, **k)
+    domain.sort = mark_then_sort
     case = load_case(args.case, args.set + [f"particles.dp={args.dp}"])
     reset_peak()
     s = build_solver(case, domain)
@@ -99,12 +90,12 @@ def main():
     n_total = s.domain.allsum(n_owned)
     entries = len(s.domain.nb_index) / max(n_owned, 1)
     mb = 2 ** 20
-    share = f"n share {marks['share']}, " if "share" in marks else ""
+    share = f"n built {marks['share']}, "
     line = (f"rank {s.domain.rank}/{s.domain.size}: N {n_total}, n local {n_local}, {share}"
             f"baseline {baseline / mb:.0f} MB, set-up peak {marks['setup'] / mb:.0f} MB, "
             f"stepping peak {step_peak / mb:.0f} MB, "
-            f"set-up {(marks['setup'] - baseline) / n_total:.0f} "
-            f"B per particle of N, stepping {(step_peak - baseline) / n_local:.0f} B per local "
+            f"set-up {(marks['setup'] - baseline) / marks['share']:.0f} "
+            f"B per particle built, stepping {(step_peak - baseline) / n_local:.0f} B per local "
             f"particle, {entries:.1f} neighbour entries per owned particle; address space "
             f"{baseline_vm / mb:.0f} MB at the baseline, peak {marks['setup_vm'] / mb:.0f} MB "
             f"at set-up, {end_vm / mb:.0f} MB at the end")

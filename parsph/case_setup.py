@@ -1,7 +1,6 @@
 """From a validated case to the initial particles, the tank motion and the domain."""
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -10,14 +9,14 @@ from . import geometry, geometry3d
 from .config import (Case, CaseError, Derived, case_dim, resolve_path,
                      tank_bottom)
 from .config import derive as case_derive
+from .census import lattice_census
 from .counting import count_particles
 from .hull import extreme_points
 from .kernels import FLUID, WALL
 from .lattice import initial_lattice
 from .motion import Harmonic, RollTable
 from .neighbors import CellGrid
-from .parallel.decomposition import (PARTICLE_WORK, CellCensus, DecompositionError, bisect,
-                                     check_capacity, layout_counts)
+from .parallel.decomposition import DecompositionError, bisect, check_capacity, layout_counts
 from .particles import ParticleSet
 from .rigid_motion import RigidMotion
 from .sensors import probe_faces
@@ -72,8 +71,9 @@ def check_case_inputs(case: Case, ranks: int = 1, initial: bool = True) -> None:
     creates any file: CaseError naming the key or quantity. No particle is kept: the
     tank and the fill are checked by their lattice plans and counts (parsph.lattice), the
     ranks against the grid's cells (check_ranks) and, at t = 0 (`initial`), against the
-    cut of the initial particles' census (plan_layout). A restart cuts its boxes from
-    the checkpoint's particles (a cut that fails there is refused by build_solver)."""
+    cut of the initial particles' census (plan_layout of census.lattice_census). A
+    restart cuts its boxes from the checkpoint's particles (a cut that fails there is
+    refused by build_solver)."""
     d = case_derive(case)
     probe_faces(case, d.h)   # a sensor face or offset needs its probe on a wall
     motion = build_motion(case)
@@ -82,42 +82,13 @@ def check_case_inputs(case: Case, ranks: int = 1, initial: bool = True) -> None:
     grid = build_grid(case, d, motion)
     check_ranks(case, grid, ranks)
     if initial and ranks > 1:
-        plan_layout(case, grid, initial_census(case, grid, motion, lattice), ranks,
+        plan_layout(case, grid, lattice_census(case, grid, motion, lattice), ranks,
                     with_counts=False)
 
 
-def initial_census(case: Case, grid: CellGrid, motion: RigidMotion, lattice=None):
-    """CellCensus (parallel.decomposition) of the particles at t = 0, world frame: what
-    the MPI domain's first sort cuts the boxes from. Made block by block (parsph.lattice):
-    memory for the occupied cells and one block, not for the particles."""
-    lat = lattice or initial_lattice(case)
-    corners = np.array(list(itertools.product(*zip(*_hull_box(case)))))
-    cells = np.stack(grid.cell_coords(motion.place(corners, 0.0)[0]))
-    # (the placed box's corners bound the placed particles up to round-off: a cell more)
-    lo = np.maximum(cells.min(axis=1) - 1, 0)
-    hi = np.minimum(cells.max(axis=1) + 2, np.asarray(grid.counts))
-    shape = tuple(int(v) for v in hi - lo)
-    size = int(np.prod(shape))
-    particles = np.zeros(size, np.int64)
-    work = np.zeros(size, np.int64)
-    fluid_units, wall_units = PARTICLE_WORK[grid.dim]
-    for blocks, units in ((lat.fluid, fluid_units), (lat.walls, wall_units)):
-        for build in blocks.builds:
-            coords = grid.cell_coords(motion.place(build()[0], 0.0)[0])
-            if any(np.any((c < a) | (c >= b)) for c, a, b in zip(coords, lo, hi)):
-                raise RuntimeError("initial_census: a particle outside the box of its "
-                                   "tank's corners")
-            counts = np.bincount(np.ravel_multi_index(
-                tuple(c - a for c, a in zip(coords, lo)), shape), minlength=size)
-            particles += counts
-            work += units * counts
-    return CellCensus(lo, particles.reshape(shape), work.reshape(shape))
-
-
-def _hull_box(case: Case):
-    """(lo, hi) per axis of the initial particles (tank frame), from hull.extreme_points."""
-    points = extreme_points(case)
-    return points.min(axis=0), points.max(axis=0)
+#: the census of the particles at t = 0, world frame (parsph.census: by lattice
+#: arithmetic, or built block by block where the frame at t = 0 is turned)
+initial_census = lattice_census
 
 
 def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
@@ -128,7 +99,7 @@ def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
 
 def plan_layout(case: Case, grid: CellGrid, census, ranks: int, with_counts=True):
     """(blocks, layout counts or None) of `ranks` ranks sharing the particles of `census`
-    (a CellCensus: initial_census) by the case's parallel.decomposition. CaseError if the
+    (census.lattice_census) by the case's parallel.decomposition. CaseError if the
     grid cannot be shared that way."""
     try:
         blocks = bisect(grid.counts, ranks, census.layer_work, case.parallel.decomposition)

@@ -73,7 +73,8 @@ def _parser():
 def cmd_info(args):
     import numba
 
-    from .case_setup import build_grid, build_motion, check_ranks, initial_census, plan_layout
+    from .case_setup import build_grid, build_motion, check_ranks, plan_layout
+    from .census import census_bytes, lattice_census
     from .config import lattice_rounding
     from .counting import count_particles
     from .kernels.wendland import kernel_constants
@@ -89,23 +90,22 @@ def cmd_info(args):
     est = estimate(case, counts, ranks, threads)
     avail = available(ranks)
     verdict = shortfall(case, counts, est, avail)
-    # the cell grid comes from the case; the decomposition's cuts balance the work of the
-    # particles at t = 0, which are built only when the whole case fits this machine once
-    # (as one rank of a run builds it)
-    one, here = estimate(case, counts, 1, threads), available(1)
-    unbuildable = (f"{format_bytes(one.setup)}, this machine has "
-                   f"{format_bytes(here.resident)} ({here.source})"
-                   if one.setup > here.resident else
-                   f"{format_bytes(one.setup_vm)} of address space, this process may have "
-                   f"{format_bytes(here.address)} (RLIMIT_AS)"
-                   if here.address is not None and one.setup_vm > here.address else None)
     motion = build_motion(case)
     grid = build_grid(case, d, motion)
-    layout = None
+    layout = unfit = None
     if args.ranks is not None:    # (before any output: a rank count that fails prints none)
         check_ranks(case, grid, args.ranks)
-        if unbuildable is None:
-            layout = plan_layout(case, grid, initial_census(case, grid, motion), args.ranks)
+        # the cuts balance the work of the particles at t = 0, counted by lattice
+        # arithmetic (a few MB) unless the frame at t = 0 is turned: then binned from the
+        # particles, block by block, into a dense census of the occupied cells
+        need, here = census_bytes(case, grid, motion), available(1)
+        if need > here.resident or (here.address is not None and need > here.address):
+            unfit = (f"{format_bytes(need)} for the census of its cells; "
+                     f"this machine has {format_bytes(here.resident)} ({here.source})"
+                     + (f", this process may have {format_bytes(here.address)} of address "
+                        f"space (RLIMIT_AS)" if here.address is not None else ""))
+        else:
+            layout = plan_layout(case, grid, lattice_census(case, grid, motion), args.ranks)
     print(resolved_case_toml(case))
     n = counts.total
     dt_est = d.dt_sound
@@ -131,15 +131,15 @@ def cmd_info(args):
           + (" (per metre of span)" if d.dim == 2 else ""))
     print(f"# cell grid: {' x '.join(map(str, grid.counts))} cells of {grid.cell:g} m "
           f"from ({', '.join(f'{v:g}' for v in grid.origin)})")
-    if args.ranks is not None and layout is None:
+    if unfit is not None:
         print(f"# decomposition: not computed (its cuts balance the work of the particles "
-              f"at t = 0; building them needs about {unbuildable})")
+              f"at t = 0; that needs about {unfit})")
     print(f"# estimated steps to t_end = {case.time.t_end:g} s: {math.ceil(steps)} "
           f"(dt ~ cfl h / c0 = {dt_est:.3e} s; faster flows take more)")
     print(f"# estimated work: {steps * n:.3g} particle-steps")
     where = f", assuming all {ranks} ranks on this machine" if ranks > 1 else ""
     print(f"# memory per rank on {ranks} rank{'s' if ranks > 1 else ''} (estimated from the "
-          f"counts, docs/performance.md; every rank builds the whole case at set-up): "
+          f"counts, docs/performance.md; each rank builds 1/P of the particles): "
           f"set-up {format_bytes(est.setup)}, stepping {format_bytes(est.stepping)}; "
           f"address space {format_bytes(est.setup_vm)} / {format_bytes(est.stepping_vm)} "
           f"with {threads} numba thread{'s' if threads > 1 else ''}")

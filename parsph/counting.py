@@ -13,13 +13,14 @@ on a boundary); tests/test_counting.py checks the counts against the built geome
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .config import Case, CaseError, lattice_extent, tank_bottom
 from .geometry import _TOL, _centres, _count, circular_tank_walls
-from .geometry3d import _AXES, _whole, obstacle_lattice_box
+from .geometry3d import _AXES, _whole, obstacle_core, obstacle_lattice_box
 
 
 @dataclass(frozen=True)
@@ -246,9 +247,7 @@ def obstacle_wall_count(case: Case, ob) -> int:
     """Wall particles of one obstacle: its n0 x n1 x n2 lattice less the core deeper
     than wall_layers below every liquid face (no face under an obstacle on the floor)."""
     n, _, _, resting = obstacle_lattice(case, ob)
-    nl = case.tank.wall_layers
-    core_z = n[2] - nl if resting else n[2] - 2 * nl
-    core = max(0, n[0] - 2 * nl) * max(0, n[1] - 2 * nl) * max(0, core_z)
+    core = math.prod(max(0, b - a) for a, b in obstacle_core(n, case.tank.wall_layers, resting))
     return n[0] * n[1] * n[2] - core
 
 
@@ -282,12 +281,24 @@ def carved_per_slice(case: Case, lattice: FluidLattice) -> np.ndarray:
 
 
 def _carved_pieces(case: Case, lattice: FluidLattice):
-    """The fluid lattice points inside the union of the obstacles' carving boxes (each
-    one the represented box grown by carve_margin), as pieces (z0, z1, y0, y1, per_row):
-    the rows z0..z1 of every y slice y0..y1 lose per_row[z - z0] points each. The
-    obstacles' index ranges cut the z rows and the y slices into pieces on which the same
-    obstacles apply; on each, the x ranges are merged and intersected with every row's
-    own range."""
+    """The fluid lattice points inside the union of the obstacles' carving boxes, as
+    pieces (z0, z1, y0, y1, per_row): the rows z0..z1 of every y slice y0..y1 lose
+    per_row[z - z0] points each (carved_ranges' x ranges intersected with every row's own
+    range)."""
+    for z0, z1, y0, y1, xs in carved_ranges(case, lattice):
+        first, stop = lattice.first[z0:z1], lattice.stop[z0:z1]
+        per_row = sum(np.clip(np.minimum(stop, b) - np.maximum(first, a), 0, None)
+                      for a, b in xs)
+        yield z0, z1, y0, y1, np.broadcast_to(np.asarray(per_row, np.int64), (z1 - z0,))
+
+
+def carved_ranges(case: Case, lattice: FluidLattice):
+    """The union of the obstacles' carving boxes (each the represented box grown by
+    carve_margin) on the fluid lattice, as pieces (z0, z1, y0, y1, x_ranges): in the rows
+    z0..z1 of every y slice y0..y1, the x indices in the disjoint sorted [a, b) x_ranges
+    are inside (a row keeps its own [first, stop) of them). The obstacles' index ranges
+    cut the z rows and the y slices into pieces on which the same obstacles apply; on
+    each, their x ranges are merged."""
     margin = carve_margin(case.particles.dp)
     boxes = []
     for ob in case.obstacles:
@@ -300,12 +311,9 @@ def _carved_pieces(case: Case, lattice: FluidLattice):
         over_z = [b for b in boxes if b[2][0] <= z0 and z1 <= b[2][1]]
         if not over_z:
             continue
-        first, stop = lattice.first[z0:z1], lattice.stop[z0:z1]
         for y0, y1 in _pieces([b[1] for b in over_z], len(lattice.ys)):
             xs = _merged([b[0] for b in over_z if b[1][0] <= y0 and y1 <= b[1][1]])
-            per_row = sum(np.clip(np.minimum(stop, b) - np.maximum(first, a), 0, None)
-                          for a, b in xs)
-            yield z0, z1, y0, y1, np.broadcast_to(np.asarray(per_row, np.int64), (z1 - z0,))
+            yield z0, z1, y0, y1, xs
 
 
 def _pieces(ranges, n):

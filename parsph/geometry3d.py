@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -113,15 +114,26 @@ def box_tank_walls(lo, hi, dp, layers, closed_top=True):
     return concatenate_blocks(box_wall_blocks(lo, hi, dp, layers, closed_top))
 
 
+def box_wall_plan(lo, hi, dp, layers, closed_top=True):
+    """The lattice of ``box_tank_walls``, (lo, hi, n, layers, top): the points
+    lattice_points(lo, (i, j, k), dp) with -layers <= i < n[0] + layers, -layers <= j <
+    n[1] + layers and -layers <= k < top, less the interior hole 0 <= i < n[0], 0 <= j <
+    n[1] on the planes 0 <= k < n[2] (n the interior's whole number of dp per axis; top =
+    n[2] + layers, or n[2] with an open top). Parameters checked as there."""
+    lo, hi = _box(lo, hi)
+    dp = _positive("dp", dp)
+    nl = _layers(layers)
+    n = [_whole(f"tank {_AXES[d]}", hi[d] - lo[d], dp) for d in range(3)]
+    return lo, hi, n, nl, (n[2] + nl if closed_top else n[2])
+
+
 def box_wall_blocks(lo, hi, dp, layers, closed_top=True):
     """The particles of ``box_tank_walls`` plane by plane (z index from -layers up): a
     list of (count, build), build() giving that plane's (pos, normal), so that a part of
     the walls is made without the rest (parsph.lattice); the planes concatenated are
     ``box_tank_walls``."""
-    lo, hi = _box(lo, hi)
-    dp = _positive("dp", dp)
-    nl = _layers(layers)
-    n = [_whole(f"tank {_AXES[d]}", hi[d] - lo[d], dp) for d in range(3)]
+    lo, hi, n, nl, top = box_wall_plan(lo, hi, dp, layers, closed_top)
+    dp = float(dp)
 
     J, I = np.meshgrid(np.arange(-nl, n[1] + nl), np.arange(-nl, n[0] + nl), indexing="ij")
     plane = np.column_stack([I.ravel(), J.ravel()])                 # y slowest, x fastest
@@ -134,7 +146,6 @@ def box_wall_blocks(lo, hi, dp, layers, closed_top=True):
             dtype=np.float64)
         return pos, _unit(np.clip(pos, lo, hi) - pos)
 
-    top = n[2] + nl if closed_top else n[2]
     blocks = []
     for k in range(-nl, top):
         ij = ring if 0 <= k < n[2] else plane
@@ -173,31 +184,58 @@ def cylinder_tank_walls(centre_x, centre_z, radius, y0, y1, dp, layers):
                                                    layers))
 
 
-def cylinder_wall_blocks(centre_x, centre_z, radius, y0, y1, dp, layers):
-    """The particles of ``cylinder_tank_walls`` as (count, build) blocks (build() gives
-    the block's (pos, normal)): the side wall slice by slice, then the plates one by one;
-    concatenated, ``cylinder_tank_walls``."""
+class CylinderWallPlan(NamedTuple):
+    """The lattice of ``cylinder_tank_walls``: the (x, z) rings of circular_tank_walls
+    (ring_pos, ring_nrm, (m, 2)) on every side slice y in side_ys, and the end plates'
+    (x, z) points (plate_x, plate_z) on every plate y in plate_ys (the y0 side, then the
+    y1 side); the checked parameters beside them."""
+    cx: float
+    cz: float
+    radius: float
+    y0: float
+    y1: float
+    ring_pos: np.ndarray
+    ring_nrm: np.ndarray
+    side_ys: np.ndarray
+    plate_x: np.ndarray
+    plate_z: np.ndarray
+    plate_ys: np.ndarray
+
+
+def cylinder_wall_plan(centre_x, centre_z, radius, y0, y1, dp, layers) -> CylinderWallPlan:
+    """The CylinderWallPlan of ``cylinder_tank_walls`` (parameters checked as there)."""
     cx, cz = _finite("centre_x", centre_x), _finite("centre_z", centre_z)
     radius = _positive("radius", radius)
     y0, y1 = _ordered("y0", y0, "y1", y1)
     dp = _positive("dp", dp)
     nl = _layers(layers)
     ny = _whole("cylinder length (y1 - y0)", y1 - y0, dp)
-
     ring_pos, ring_nrm = circular_tank_walls(cx, cz, radius, dp, nl)
+    r_out = radius + nl * dp
+    half = _offsets(_count(r_out, dp), dp)
+    offs = np.concatenate([-half[::-1], half])
+    OZ, OX = np.meshgrid(offs, offs, indexing="ij")
+    keep = np.hypot(OX, OZ).ravel() <= r_out + _TOL * dp
+    off = _offsets(nl, dp)
+    return CylinderWallPlan(cx, cz, radius, y0, y1, ring_pos, ring_nrm,
+                            lattice_points(y0, np.arange(ny), dp),
+                            cx + OX.ravel()[keep], cz + OZ.ravel()[keep],
+                            np.concatenate([y0 - off, y1 + off]))
+
+
+def cylinder_wall_blocks(centre_x, centre_z, radius, y0, y1, dp, layers):
+    """The particles of ``cylinder_tank_walls`` as (count, build) blocks (build() gives
+    the block's (pos, normal)): the side wall slice by slice, then the plates one by one;
+    concatenated, ``cylinder_tank_walls``."""
+    p = cylinder_wall_plan(centre_x, centre_z, radius, y0, y1, dp, layers)
+    cx, cz, radius, y0, y1 = p.cx, p.cz, p.radius, p.y0, p.y1
+    ring_pos, ring_nrm, px, pz = p.ring_pos, p.ring_nrm, p.plate_x, p.plate_z
     m = len(ring_pos)
 
     def side(y):
         pos = np.column_stack([ring_pos[:, 0], np.full(m, y), ring_pos[:, 1]])
         nrm = np.column_stack([ring_nrm[:, 0], np.zeros(m), ring_nrm[:, 1]])
         return np.ascontiguousarray(pos), np.ascontiguousarray(nrm)
-
-    r_out = radius + nl * dp
-    half = _offsets(_count(r_out, dp), dp)
-    offs = np.concatenate([-half[::-1], half])
-    OZ, OX = np.meshgrid(offs, offs, indexing="ij")
-    keep = np.hypot(OX, OZ).ravel() <= r_out + _TOL * dp
-    px, pz = cx + OX.ravel()[keep], cz + OZ.ravel()[keep]
 
     def plate(y):
         pos = np.ascontiguousarray(np.column_stack([px, np.full(len(px), y), pz]))
@@ -208,10 +246,8 @@ def cylinder_wall_blocks(centre_x, centre_z, radius, y0, y1, dp, layers):
                                    cz + (pos[:, 2] - cz) * s])
         return pos, _unit(clamped - pos)
 
-    off = _offsets(nl, dp)
-    return ([(m, functools.partial(side, y)) for y in lattice_points(y0, np.arange(ny), dp)]
-            + [(len(px), functools.partial(plate, y))
-               for y in np.concatenate([y0 - off, y1 + off])])
+    return ([(m, functools.partial(side, y)) for y in p.side_ys]
+            + [(len(px), functools.partial(plate, y)) for y in p.plate_ys])
 
 
 def obstacle_lattice_box(lo, hi, dp, resting):
@@ -228,6 +264,16 @@ def obstacle_lattice_box(lo, hi, dp, resting):
             0.5 * (lo[d] + hi[d]) - 0.5 * nd * dp
         n.append(nd)
     return n, start.copy(), start + np.asarray(n) * dp
+
+
+def obstacle_core(n, layers, resting):
+    """[(start, stop)] per axis of the lattice indices of an obstacle of n points per axis
+    that ``obstacle_box_walls`` leaves out (a thick obstacle is a hollow shell): those
+    deeper than `layers` below every liquid face, layers <= i < n - layers along x and y
+    and along z too, or 0 <= k < n[2] - layers for an obstacle resting on the floor (no
+    liquid face below). An empty range on any axis: no core."""
+    return [(layers, n[0] - layers), (layers, n[1] - layers),
+            (0 if resting else layers, n[2] - layers)]
 
 
 def obstacle_box_walls(lo, hi, dp, layers, floor_z=None):
@@ -301,12 +347,12 @@ def obstacle_wall_blocks(lo, hi, dp, layers, floor_z=None):
         pos = np.ascontiguousarray(lattice_points(rep_lo, idx[keep], dp), dtype=np.float64)
         return pos, _unit(s)
 
-    core = max(0, n[0] - 2 * nl) * max(0, n[1] - 2 * nl)
+    (i0, i1), (j0, j1), (k0, k1) = obstacle_core(n, nl, resting)
+    core = max(0, i1 - i0) * max(0, j1 - j0)
     blocks = []
     for k in range(n[2]):
-        below = n[2] if resting else k        # layers to the nearest z face
-        full = min(below, n[2] - 1 - k) < nl
-        blocks.append((n[0] * n[1] - (0 if full else core), functools.partial(build, k)))
+        blocks.append((n[0] * n[1] - (core if k0 <= k < k1 else 0),
+                       functools.partial(build, k)))
     return blocks, rep_lo, rep_hi
 
 

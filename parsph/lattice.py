@@ -154,31 +154,40 @@ def _bind(fn, index):
     return lambda: fn(index)
 
 
-def wall_blocks(case: Case):
-    """(count, build) of the tank walls and then each obstacle's, build() ->
-    (pos, normal), in the order of case_setup's geometry."""
+def tank_wall_args(case: Case) -> tuple:
+    """The arguments of the case's tank wall function in parsph.geometry /
+    parsph.geometry3d (rectangular_tank_walls, circular_tank_walls, box_wall_blocks or
+    box_wall_plan, cylinder_wall_blocks or cylinder_wall_plan), as the case gives them."""
     tk, dp, nl = case.tank, case.particles.dp, case.tank.wall_layers
     extent = lattice_extent(case)
     if tk.shape == "rectangular":
         xl = tk.x_left
         length, height = extent
-        whole = geometry.rectangular_tank_walls(xl, xl + length, 0.0, height, dp, nl,
-                                                tk.closed_top)
-        blocks = [(len(whole[0]), lambda: whole)]
-    elif tk.shape == "circular":
-        cx, cz = tk.centre
-        whole = geometry.circular_tank_walls(cx, cz, tk.radius, dp, nl)
-        blocks = [(len(whole[0]), lambda: whole)]
-    elif tk.shape == "box":
+        return xl, xl + length, 0.0, height, dp, nl, tk.closed_top
+    if tk.shape == "box":
         length, breadth, height = extent
-        lo = (tk.x_left, tk.y_front, 0.0)
-        hi = (tk.x_left + length, tk.y_front + breadth, height)
-        blocks = geometry3d.box_wall_blocks(lo, hi, dp, nl, tk.closed_top)
+        return ((tk.x_left, tk.y_front, 0.0),
+                (tk.x_left + length, tk.y_front + breadth, height), dp, nl, tk.closed_top)
+    cx, cz = tk.centre
+    if tk.shape == "circular":
+        return cx, cz, tk.radius, dp, nl
+    (breadth,) = extent
+    return cx, cz, tk.radius, tk.y_front, tk.y_front + breadth, dp, nl
+
+
+def wall_blocks(case: Case):
+    """(count, build) of the tank walls and then each obstacle's, build() ->
+    (pos, normal), in the order of case_setup's geometry."""
+    shape, args = case.tank.shape, tank_wall_args(case)
+    if shape in ("rectangular", "circular"):
+        whole = (geometry.rectangular_tank_walls if shape == "rectangular"
+                 else geometry.circular_tank_walls)(*args)
+        blocks = [(len(whole[0]), lambda: whole)]
+    elif shape == "box":
+        blocks = geometry3d.box_wall_blocks(*args)
     else:
-        cx, cz = tk.centre
-        (breadth,) = extent
-        blocks = geometry3d.cylinder_wall_blocks(cx, cz, tk.radius, tk.y_front,
-                                                 tk.y_front + breadth, dp, nl)
+        blocks = geometry3d.cylinder_wall_blocks(*args)
+    dp, nl = case.particles.dp, case.tank.wall_layers
     for ob in case.obstacles:
         blocks = blocks + geometry3d.obstacle_wall_blocks(ob.lo, ob.hi, dp, nl,
                                                           floor_z=tank_bottom(case))[0]

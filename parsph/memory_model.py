@@ -2,18 +2,14 @@
 (parsph.counting) before anything is built; the memory this machine has for each rank;
 and the refusal of a case that cannot fit (limits.check_memory).
 
-What the code does today, which the model follows (parsph.simulation.build_solver):
-every rank builds the WHOLE case (case_setup.build_particles, N = fluid + wall
-particles), cuts the cell grid into the ranks' boxes and keeps its share
-(MPIDomain.scatter_initial, which copies the share's rows while it still holds the whole
-case); then it steps its share and a halo. So the set-up peak of every rank grows with
-N, the stepping peak with the rank's share. (A distributed set-up, a later issue, takes
-the N terms away. A restart no longer builds the case, issue 40: it reads its share of the
-checkpoint and takes the cell grid from parsph.hull; the model does not tell it from a
-start, so for a restart the set-up figure is an upper bound.) Per rank, in bytes, D the
-dimension:
+What the code does, which the model follows (parsph.simulation.build_solver): each of P
+ranks builds 1/P of the initial particles' global ids (parsph.lattice, n_built = N / P
+rounded up), a restart reads as many rows of its checkpoint; the first sort cuts the
+cell grid into the ranks' boxes and migrates every particle to its owner; then each rank
+steps its share and a halo. No term grows with N at fixed N / P. Per rank, in bytes, D
+the dimension:
 
-    set-up   = BASE_SETUP + max(WHOLE[D] N, (TAKE_N[D] N + TAKE_SHARE[D] n_share) if P > 1)
+    set-up   = BASE_SETUP + BUILT[D] n_built
     stepping = BASE_STEP + (FIELDS[D] + ENTRY E) n_local
 
 E: neighbour-list entries per particle, taken as the lattice points within the list's
@@ -27,10 +23,10 @@ n_local adds the halo: one cell layer, (2 + skin) hdp particle rows, on each fac
 bisection cut (one per level, at most 2 D) of a box holding n_share particles as a cube.
 
 The address space (what RLIMIT_AS, `ulimit -v`, limits) is larger than the resident set:
-numpy's zero-filled arrays of the whole case hold address space before they hold memory,
-and each numba thread reserves its stack and a malloc arena. With t threads:
+numpy's zero-filled arrays hold address space before they hold memory, and each numba
+thread reserves its stack and a malloc arena. With t threads:
 
-    set-up   = VM_BASE + VM_THREAD t (+ VM_MPI if P > 1) + VM_WHOLE[D] N
+    set-up   = VM_BASE + VM_THREAD t (+ VM_MPI if P > 1) + VM_BUILT[D] n_built
     stepping = VM_BASE + VM_THREAD t (+ VM_MPI if P > 1) + (FIELDS[D] + ENTRY E) n_local
 
 Measured here (2026-12-25, numba 0.68.1, numpy 2.4.6, Open MPI 4.1.4; kernels loaded
@@ -51,18 +47,21 @@ MiB (2^20 B); docs/performance.md has the table:
     / N - 4 x entries at the largest sizes: 685 / 687 B (3-D, hdp 1.5 / 2.0), 557 / 563 B
     (2-D, hdp 2.0 / 1.5): 687 and 563 B. BASE_STEP = 217 MiB: the 195 and the 22 MiB a
     `parsph run` adds (its outputs; Test 10 at 1 mm: 286 MiB against the benchmark's 264).
-    set-up, P = 4 and 8 (the whole case built and cut; the share does not matter):
-    3-D 325-330 MiB at 0.012 m, 2-D 206 MiB at 0.0007 m: WHOLE = 223 B (3-D), 176 B
-    (2-D) over BASE_SETUP = 175 MiB (the 2-rank fit's intercept: kernels not loaded).
-    set-up, P = 2 (the share copied while the whole case is held): 3-D 275 / 341 MiB
-    (0.015 m, shares 152,066 / 266,213), 359 / 451 (0.012 m, 280,813 / 436,511):
-    TAKE_SHARE = 620 B (the share's copy of 647 B of particle fields), TAKE_N = 27 B;
-    2-D 196 / 219 MiB, shares N / 2: TAKE_N + TAKE_SHARE / 2 = 246 B, TAKE_SHARE = 450 B
-    (0.96 of the 463 B of 2-D fields, as in 3-D), TAKE_N = 21 B.
+    set-up, one rank (the whole case built, before the distributed set-up the figure of
+    every rank): 3-D 325-330 MiB at 0.012 m, 2-D 206 MiB at 0.0007 m: BUILT = 223 B
+    (3-D), 176 B (2-D) per particle built over BASE_SETUP = 175 MiB (the 2-rank fit's
+    intercept: kernels not loaded). With the distributed set-up (benchmarks/
+    setup_memory.py, 3-D dam break at 0.012 m, 717,324 particles): 259 MiB on one rank,
+    204 / 220 MiB on 2 (358,662 built each), 190-197 MiB on 4 (179,331), where every
+    rank held 325-451 MiB before; 213-492 B per particle built over the 113 MiB baseline,
+    a fixed ~58 MiB (the kernels the walls' placing loads) and 129 B per particle: the
+    223 B bound holds.
     address space (one rank, NUMBA_NUM_THREADS=1 and 2): one thread 400 (2-D) / 464
     MiB (3-D) at the smallest sizes, two threads 511 / 559: VM_THREAD = 110 MiB, VM_BASE
-    = 320 MiB; set-up VmPeak 708 B (3-D), 535 B (2-D) per particle of N at P = 2; Open
-    MPI maps 122-214 MiB more at 2-8 ranks (VM_MPI = 220 MiB).
+    = 320 MiB; set-up VmPeak 708 B (3-D), 535 B (2-D) per particle built when one rank
+    built the whole case (VM_BUILT; with 1/P built: 955 MiB on one rank, 708-742 on 2,
+    687-720 on 4, under the bound); Open MPI maps 122-214 MiB more at 2-8 ranks (VM_MPI
+    = 220 MiB).
 
 Against these runs the estimate is 1.01-1.20 of the measured peaks (1.08 and 1.07 of the
 largest one-rank ones, 1.20 for the largest rank of the 2-rank dam break: the share
@@ -95,16 +94,14 @@ MIB = 2 ** 20
 
 BASE_SETUP = 175 * MIB        # a rank before the kernels are loaded: interpreter, numpy, h5py
 BASE_STEP = 217 * MIB         # ... the kernels loaded from numba's cache; a run's outputs
-WHOLE = {2: 176, 3: 223}      # B per particle of N: the whole case built and cut
-TAKE_N = {2: 21, 3: 27}       # B per particle of N while the share is copied (MPI)
-TAKE_SHARE = {2: 450, 3: 620}  # B per particle of the share, copied (MPI)
+BUILT = {2: 176, 3: 223}      # B per particle a rank builds at set-up (1/P of N)
 FIELDS = {2: 563, 3: 687}     # B per local particle while stepping, the list apart
 ENTRY = 4                     # B per neighbour-list entry (uint32)
 
 VM_BASE = 320 * MIB           # address space of a rank, kernels loaded, no numba thread
 VM_THREAD = 110 * MIB         # per numba thread: its stack and its malloc arena
 VM_MPI = 220 * MIB            # Open MPI's mappings (shared-memory transport) at 2-8 ranks
-VM_WHOLE = {2: 535, 3: 708}   # B of address space per particle of N at set-up
+VM_BUILT = {2: 535, 3: 708}   # B of address space per particle built at set-up
 
 IMBALANCE = 1.05              # (parallel.rebalance_threshold's default) for the work bound
 
@@ -175,13 +172,12 @@ def estimate(case: Case, counts: ParticleCounts, ranks: int, threads: int = 1) -
     per_local = FIELDS[dim] + ENTRY * lattice_neighbours(reach, dim)
     share = largest_share(counts, dim, ranks)
     local = min(n, share + halo(share, dim, ranks, reach))
-    setup_bytes = WHOLE[dim] * n
-    if ranks > 1:
-        setup_bytes = max(setup_bytes, TAKE_N[dim] * n + TAKE_SHARE[dim] * share)
+    built = -(-n // ranks)
     vm = VM_BASE + VM_THREAD * threads + (VM_MPI if ranks > 1 else 0)
     return Estimate(ranks=ranks, n_share=share, n_local=local,
-                    setup=BASE_SETUP + setup_bytes, stepping=BASE_STEP + per_local * local,
-                    setup_vm=vm + VM_WHOLE[dim] * n, stepping_vm=vm + per_local * local)
+                    setup=BASE_SETUP + BUILT[dim] * built,
+                    stepping=BASE_STEP + per_local * local,
+                    setup_vm=vm + VM_BUILT[dim] * built, stepping_vm=vm + per_local * local)
 
 
 # --------------------------------------------------------------------------------------
@@ -297,8 +293,7 @@ def shortfall(case: Case, counts: ParticleCounts, est: Estimate, avail: Availabl
             f"wall)")
     if est.peak > avail.resident:
         phase = "at set-up" if est.setup >= est.stepping else "while stepping"
-        advice = ("fewer ranks per node (every rank builds the whole case at set-up)"
-                  if phase == "at set-up" and est.ranks > 1 else "more ranks on more nodes")
+        advice = "more ranks on more nodes"
         return (f"{what} need about {format_bytes(est.peak)} per rank {phase} on {ranks}; "
                 f"this machine has {format_bytes(avail.resident)} available per rank "
                 f"({avail.source}); use a coarser particles.dp or {advice} "

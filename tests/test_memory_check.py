@@ -81,8 +81,8 @@ def test_info_estimate_for_ranks_on_this_machine(tmp_path):
     r, _ = parsph(tmp_path, "info", *HUGE, "--ranks", "4")
     assert r.returncode == 0, r.stderr[-2000:]
     assert "# cell grid: 2112 x 702 x 702 cells" in r.stdout
-    assert "# decomposition: not computed (its cuts balance the work of the particles at " \
-        "t = 0; building them needs about 1.25 TB" in r.stdout
+    # the layout of 5.6e9 particles from lattice arithmetic (parsph.census), nothing built
+    assert "# decomposition (rcb) on 4 rank(s)" in r.stdout
     verdict = next(x for x in r.stdout.splitlines() if x.startswith("# memory available"))
     assert "MemAvailable / 4 ranks, assuming all 4 ranks on this machine" in verdict
     assert "on 4 ranks" in verdict and "does not fit" in verdict
@@ -159,17 +159,20 @@ def test_a_case_that_fits_runs_and_the_estimate_brackets_its_peak(tmp_path):
 # the pieces: the verdict, the available memory, the switch
 # ------------------------------------------------------------------------------------
 
-def test_set_up_on_many_ranks_is_the_binding_peak():
-    # every rank builds the whole case: on 64 ranks the set-up (223 B per particle of N
-    # in 3-D) outweighs the stepping share; the advice is fewer ranks per node
+def test_set_up_on_many_ranks_costs_the_share_not_the_case():
+    # each rank builds 1/P of the gids (parsph.lattice): on 64 ranks the set-up is 223 B
+    # per particle of N / 64 in 3-D, below the stepping share, and both fall with P
     case = load_case(RUNS / "dambreak3d.toml", ["particles.dp=0.004"])
     counts = count_particles(case)
     est = estimate(case, counts, 64)
-    assert est.setup > est.stepping
-    assert est.setup == memory_model.BASE_SETUP + 223 * counts.total
-    tight = Available(resident=est.setup - 1, source="MemAvailable / 64 ranks", address=None)
+    assert est.setup == memory_model.BASE_SETUP + 223 * -(-counts.total // 64)
+    assert est.setup < est.stepping
+    wide = estimate(case, counts, 256)
+    assert wide.setup < est.setup and wide.stepping < est.stepping
+    tight = Available(resident=est.stepping - 1, source="MemAvailable / 64 ranks",
+                      address=None)
     line = shortfall(case, counts, est, tight)
-    assert "per rank at set-up on 64 ranks" in line and "fewer ranks per node" in line
+    assert "per rank while stepping on 64 ranks" in line and "more ranks on more nodes" in line
     assert "\n" not in line
     roomy = Available(resident=est.peak, source="MemAvailable / 64 ranks", address=None)
     assert shortfall(case, counts, est, roomy) is None

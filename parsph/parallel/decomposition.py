@@ -312,6 +312,11 @@ class CellCensus:
                    np.bincount(flat, weights=work, minlength=size).astype(np.int64)
                    .reshape(shape))
 
+    def box_sums(self):
+        """(particles, work) over boxes of cells: two objects whose box(lo, hi) sums the
+        quantity over the cells lo <= cell < hi (CellSums; what layout_counts reads)."""
+        return CellSums(self.particles, self.lo), CellSums(self.work, self.lo)
+
     def layer_work(self, requests):
         """The `layer_work` of parallel.decomposition.bisect: for each request (lo, hi,
         axis), the work in the box per layer along axis."""
@@ -333,11 +338,11 @@ class CellCensus:
 
 def layout_counts(blocks, counts, census):
     """Owned, halo and sent particles per rank of `blocks` for the particles of `census`
-    (a CellCensus): the figures `parsph info --ranks` and benchmarks/scaling.py print,
-    computed on one process (per-cell sums: any P)."""
+    (a CellCensus, or any census with its box_sums, as parsph.census.FactoredCensus):
+    the figures `parsph info --ranks` and benchmarks/scaling.py print, computed on one
+    process (sums over boxes of cells: any P)."""
     P = blocks.size
-    particles = CellSums(census.particles, census.lo)
-    units = CellSums(census.work, census.lo)
+    particles, units = census.box_sums()
     owned = np.array([particles.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
     owned_work = np.array([units.box(blocks.lo[r], blocks.hi[r]) for r in range(P)], np.int64)
     halo = np.zeros(P, np.int64)
