@@ -246,17 +246,17 @@ class Diagnostics:
         return dict(zip(LOAD_VARIABLES[self.dim], (float(v) for v in totals)))
 
     def fields(self):
-        """Particle fields of the current state for OUT/fields/: every rank's owned
-        particles on rank 0 (None on the other ranks)."""
+        """Particle fields of the current state for OUT/fields/, laid out like the
+        particles (owned and halo rows: the snapshot writer picks the owned ones as the
+        ranks write it together, each its share)."""
         s = self.s
         p = s.p
         if self.press is None:
             self.press = self.current_pressure()[0]
         s.preinteraction(include_walls=True)   # same state: fluid values are unchanged
-        return s.domain.gather({
-            "pos": p.pos, "vel": p.vel, "pressure": self.press, "rho": p.rho,
-            "category": p.cat, "divu": p.divu, "kernel_density": p.kernel_sum / s.rhoref,
-            "gid": p.gid, "kind": p.kind})
+        return {"pos": p.pos, "vel": p.vel, "pressure": self.press, "rho": p.rho,
+                "category": p.cat, "divu": p.divu, "kernel_density": p.kernel_sum / s.rhoref,
+                "gid": p.gid, "kind": p.kind}
 
 
 def surface_elevation(z, shepard_sum, level=SHEPARD_MIN):

@@ -39,8 +39,9 @@ CHECKPOINTS, FIELDS = "checkpoints", "fields"
 #: the first line of run.toml (parsph.simulation.resolved_case_toml): marks a run directory
 #: that parsph wrote before it wrote markers
 RUN_TOML_HEADER = "# Resolved case written by parsph"
-# the temporary name of an atomic write (parsph.io.state.atomic_path): <name>.tmp-<pid>
-_ATOMIC = r"(?:\.tmp-\d+)?"
+# the temporary names of an atomic write: <name>.tmp-<pid> (parsph.io.state.atomic_path),
+# <name>.tmp and its space <name>.tmp.reserve (the files all ranks write, parsph.io.collective)
+_ATOMIC = r"(?:\.tmp-\d+|\.tmp(?:\.reserve)?)?"
 #: what parsph writes, by directory ("" = OUT itself); entries in checkpoints/ and fields/
 #: are files, never directories
 OWN_NAMES = {

@@ -19,7 +19,7 @@ from .diagnostics import Diagnostics, timeseries_variables
 from .integrator import RunStopped, Solver
 from .io.checkpoint import (CHECKPOINT_DIR, checkpoint_name, prune_checkpoints,
                             write_checkpoint)
-from .io.fields import write_fields
+from .io.fields import write_collection, write_snapshot
 from .io.state import (StateFileError, WriteError, describe_write_error, write_error,
                        write_state, write_text_atomic)
 from .io.timeseries import TimeseriesDamaged, TimeseriesWriter
@@ -402,15 +402,20 @@ class Run:
         self.diag.press = None
 
     def write_snapshot(self):
+        """The field snapshot of the current state: its .h5 by every rank together (each
+        its share of the rows, in gid order), then its small text files by rank 0."""
         s = self.solver
-        fields = self.diag.fields()
-        on_root(s.domain, lambda: write_fields(self.out, self.field_index, s.time, fields))
+        layout = write_snapshot(self.out, s.domain, self.field_index, s.time,
+                                self.diag.fields(), s.domain.owned(s.p))
+        on_root(s.domain, lambda: write_collection(self.out, self.field_index, s.time, layout))
         self.field_index += 1
         self.last_field_time = s.time
 
     def final_state(self):
+        """(the state fields, laid out like the particles: owned and halo rows; the
+        attributes of final.h5)."""
         s = self.solver
-        return s.domain.gather(s.p.state()), {
+        return s.p.state(), {
             "time": s.time, "step": s.step_count, "dt_next": s.dt, "rhoref": s.rhoref,
             "n_lost": s.n_lost, "n_fluid_initial": s.n_fluid_initial, "n_dt_min": s.n_dt_min,
             "dim": s.dim, "label": self.label, "code_version": __version__,
@@ -568,7 +573,7 @@ class Run:
             self.write_checkpoint()
         self.write_outputs(final=True)
         fields, attrs = self.final_state()
-        on_root(s.domain, lambda: write_state(self.out / FINAL_STATE, fields, attrs))
+        write_state(self.out / FINAL_STATE, fields, attrs, s.domain, s.domain.owned(s.p))
         ended = (f"t = {s.time:.6f} s" if s.time >= t_end else
                  f"time.max_steps = {max_steps} reached at t = {s.time:.6f} s < t_end = "
                  f"{t_end:g} s (continue with: "

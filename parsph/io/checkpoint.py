@@ -12,8 +12,10 @@ Layout (``format = "parsph-checkpoint"``, ``format_version = 1``)::
 
 Integrity: ``checksums`` holds, per field, a 64-bit sum over all 8-byte words of the
 field of ``mix(word xor index)``; a sum is additive over rows, so readers verify it with
-whatever share of the rows they read and one reduction.  Atomicity: the file is written as
-``<name>.tmp``, fsynced and renamed; a writer killed mid-way leaves only the ``.tmp``.
+whatever share of the rows they read and one reduction.  The file is written by
+parsph.io.collective (the writer of the final state and the field snapshots too): space
+reserved first, ``<name>.tmp`` fsynced and renamed; a writer killed mid-way leaves only the
+``.tmp``.
 
 The collective parts go through the Domain (``open_h5``, ``row_offset``, reductions), so
 this module does not know whether it runs on one rank or many.
@@ -29,8 +31,8 @@ import h5py
 import numba
 import numpy as np
 
-from .state import (StateFileError, WriteError, _check_format, _fsync_dir, _fsync_path,
-                    decode_attrs, encode_attrs, reserve_space, write_error)
+from .collective import write_rows
+from .state import StateFileError, _check_format, decode_attrs, encode_attrs
 
 __all__ = ["FORMAT", "CHECKPOINT_DIR", "checkpoint_name", "list_checkpoints",
            "write_checkpoint", "read_checkpoint", "checkpoint_header", "prune_checkpoints",
@@ -96,115 +98,20 @@ def _global_checksums(domain, fields, first_row):
     return {n: f"{int(v):016x}" for n, v in zip(names, domain.allsum(local))}
 
 
-# Room for HDF5's own metadata besides the data (object headers, the group's heap and
-# B-tree, attributes): measured ~12 KB for 13 fields and a 5 KB case. The file keeps the
-# size reserved (HDF5 does not truncate a file that is longer than its data), so the
-# margin is small: +25 % on a 3,000-particle checkpoint, +0.05 % on a million particles.
-METADATA_RESERVE = 64 * 1024
-
-
-def checkpoint_bytes(n_total, fields, file_attrs) -> int:
-    """Disk space to reserve for a checkpoint of `n_total` rows of `fields` (the size of
-    the checkpoint file)."""
-    row = sum(a.dtype.itemsize * int(np.prod(a.shape[1:], dtype=np.int64))
-              for a in fields.values())
-    attr = sum(len(str(v)) for v in file_attrs.values())
-    return n_total * row + METADATA_RESERVE + 2048 * len(fields) + 2 * attr
-
-
-def _unlink(*paths):
-    for p in paths:
-        with contextlib.suppress(OSError):
-            os.unlink(p)
-
-
 def write_checkpoint(path, domain, fields, attrs) -> None:
-    """Write this rank's rows `fields` (owned particles) into checkpoint `path`, together
-    with the other ranks. Collective: every rank calls it with the same `attrs`.
-
-    A failed write (a full disk, above all) stops every rank alike with WriteError and
-    leaves no file behind: rank 0 first reserves the whole file's space (a failure there
-    touches no HDF5 file), then every phase ends with the ranks agreeing on success
-    before the next collective step, so no rank waits in HDF5 for one that gave up."""
-    path = os.fspath(path)
+    """Write this rank's rows `fields` (owned particles, in any order) into checkpoint
+    `path`, together with the other ranks, in rank order. Collective: every rank calls it
+    with the same `attrs`. A failed write stops every rank alike with WriteError and leaves
+    no file behind (parsph.io.collective)."""
     n = len(next(iter(fields.values())))
     first = domain.row_offset(n)
     total = domain.allsum(int(n))
-    # collective transfers need every rank in the call: h5py skips empty selections
-    collective = domain.size > 1 and domain.allmin(int(n)) > 0
-    checksums = _global_checksums(domain, fields, first)
     file_attrs = encode_attrs(attrs, reserved=RESERVED_ATTRS)
-    tmp = path + ".tmp"
-    reservation = tmp + ".reserve"
-    need = checkpoint_bytes(total, fields, file_attrs)
-
-    def agree(error):
-        message = domain.first_error(error)
-        if message is None:
-            return
-        with contextlib.suppress(Exception):
-            if f is not None and f.id.valid:
-                f.close()
-        if domain.rank == 0:
-            _unlink(tmp, reservation)
-        raise WriteError(message)
-
-    f = None
-    error = None
-    if domain.rank == 0:    # 1. the space for the whole file, before HDF5 touches it
-        try:
-            os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-            reserve_space(reservation, need)
-        except OSError as e:
-            error = str(write_error(path, e))
-    agree(error)
-    try:                    # 2. the file and its datasets (HDF5 metadata, in its cache)
-        f = domain.open_h5(tmp, "w")
-        grp = f.create_group(PARTICLES_GROUP)
-        dsets = {name: grp.create_dataset(name, shape=(total,) + a.shape[1:], dtype=a.dtype)
-                 for name, a in fields.items()}
-    except (OSError, RuntimeError, ValueError) as e:
-        error = str(write_error(path, e))
-    agree(error)
-    if domain.rank == 0:    # 3. hand the reserved space over to the file
-        try:
-            _unlink(reservation)
-            reserve_space(tmp, need)
-        except OSError as e:
-            error = str(write_error(path, e))
-    agree(error)
-    try:                    # 4. the rows of every rank
-        for name, a in fields.items():
-            if collective:
-                with dsets[name].collective:
-                    dsets[name][first:first + n] = a
-            elif n:
-                dsets[name][first:first + n] = a
-    except (OSError, RuntimeError, ValueError) as e:
-        error = str(write_error(path, e))
-    agree(error)
-    try:                    # 5. attributes, "complete" last, close
-        for key, value in file_attrs.items():
-            f.attrs[key] = value
-        f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-        f.attrs["n_particles"] = np.int64(total)
-        f.attrs["checksums_json"] = json.dumps(checksums)
-        f.flush()
-        f.attrs["complete"] = np.int64(1)
-        f.close()
-    except (OSError, RuntimeError, ValueError) as e:
-        error = str(write_error(path, e))
-    agree(error)
-    f = None
-    if domain.rank == 0:    # 6. atomically in place
-        try:
-            _fsync_path(tmp)
-            os.replace(tmp, path)
-            _fsync_dir(os.path.dirname(path))
-        except OSError as e:
-            error = str(write_error(path, e))
-    agree(error)
+    file_attrs.update(format=FORMAT, format_version=np.int64(FORMAT_VERSION),
+                      n_particles=np.int64(total),
+                      checksums_json=json.dumps(_global_checksums(domain, fields, first)))
+    write_rows(path, domain, fields, first, total, file_attrs, group=PARTICLES_GROUP,
+               complete=True)
 
 
 def checkpoint_header(path):

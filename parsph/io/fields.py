@@ -7,7 +7,10 @@ snapshot must have the same width ``d`` as ``pos`` (a 3-D ``pos`` with an (N, 2)
 
 Per snapshot ``k`` (``fields_{k:06d}``)::
 
-    fields_000007.h5    root datasets, one row per particle (N rows):
+    fields_000007.h5    root datasets, one row per particle (N rows), the rows sorted by
+                        the particles' ``gid`` when the snapshot has one (a run's do: then
+                        a snapshot holds the same rows in the same order on any rank
+                        count), else in the order given:
                           pos       (N, d)  the positions as given (float): (x, z) in 2-D,
                                             (x, y, z) in 3-D
                           pos3      (N, 3)  geometry for ParaView: in 2-D (x, 0, z), so that
@@ -36,9 +39,13 @@ geometry, (N, 3) vectors, the attributes, the XDMF and index files) is unchanged
 without ``dim`` was written before it existed and is 2-D.  Nothing here stops one
 collection from holding both 2-D and 3-D snapshots; keeping a run to one is the caller's job.
 
-All files are written atomically.  On a restart, writing snapshot ``k`` drops every entry
-with index >= k from the collection and the index (their files are overwritten as the run
-reaches them again; stale ones beyond are left on disk but no longer referenced).
+The ``.h5`` is written by every rank together, each its slab of the rows
+(parsph.io.collective: the space reserved first, ``.tmp`` renamed at the end, a full disk
+a WriteError on every rank with no file left behind); the small text files are written
+after it, by one process (:func:`write_collection`).  All files are written atomically.
+On a restart, writing snapshot ``k`` drops every entry with index >= k from the collection
+and the index (their files are overwritten as the run reaches them again; stale ones
+beyond are left on disk but no longer referenced).
 """
 from __future__ import annotations
 
@@ -52,10 +59,13 @@ from collections.abc import Mapping
 import h5py
 import numpy as np
 
-from .state import StateFileError, _err, write_error, write_h5_atomic, write_text_atomic
+from ..parallel.serial import SerialDomain
+from .collective import agreed, write_rows
+from .state import StateFileError, _err, write_text_atomic
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "INDEX_FORMAT", "write_fields", "read_index",
-           "snapshot_name"]
+# StateFileError: re-exported for callers that catch it from here
+__all__ = ["FORMAT", "FORMAT_VERSION", "INDEX_FORMAT", "write_fields", "write_snapshot",
+           "write_collection", "read_index", "snapshot_name", "StateFileError"]
 
 FORMAT = "parsph-fields"
 FORMAT_VERSION = 1
@@ -148,10 +158,11 @@ def _prepare(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], l
     return out, vectors, n, dim
 
 
-def _data_item(parent: ET.Element, h5name: str, dsname: str, arr: np.ndarray) -> None:
-    ntype, prec = _number_type(arr.dtype)
+def _data_item(parent: ET.Element, h5name: str, dsname: str, spec) -> None:
+    dtype, shape = spec
+    ntype, prec = _number_type(dtype)
     item = ET.SubElement(parent, "DataItem", {
-        "Dimensions": " ".join(str(d) for d in arr.shape),
+        "Dimensions": " ".join(str(d) for d in shape),
         "NumberType": ntype, "Precision": str(prec), "Format": "HDF"})
     item.text = f"{h5name}:/{dsname}"
 
@@ -161,7 +172,7 @@ def _to_xml(root: ET.Element) -> str:
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def _snapshot_xmf(base: str, time: float, data: dict[str, np.ndarray], n: int) -> str:
+def _snapshot_xmf(base: str, time: float, layout: dict, n: int) -> str:
     root = ET.Element("Xdmf", {"Version": XDMF_VERSION})
     grid = ET.SubElement(ET.SubElement(root, "Domain"), "Grid",
                          {"Name": base, "GridType": "Uniform"})
@@ -169,14 +180,14 @@ def _snapshot_xmf(base: str, time: float, data: dict[str, np.ndarray], n: int) -
     ET.SubElement(grid, "Topology", {"TopologyType": "Polyvertex", "NumberOfElements": str(n)})
     geom = ET.SubElement(grid, "Geometry", {"GeometryType": "XYZ"})
     h5name = base + ".h5"
-    _data_item(geom, h5name, "pos3", data["pos3"])
-    for name, arr in data.items():
+    _data_item(geom, h5name, "pos3", layout["pos3"])
+    for name, spec in layout.items():
         if name in ("pos", "pos3"):
             continue
         attr = ET.SubElement(grid, "Attribute", {
-            "Name": name, "AttributeType": "Scalar" if arr.ndim == 1 else "Vector",
+            "Name": name, "AttributeType": "Scalar" if len(spec[1]) == 1 else "Vector",
             "Center": "Node"})
-        _data_item(attr, h5name, name, arr)
+        _data_item(attr, h5name, name, spec)
     return _to_xml(root)
 
 
@@ -230,48 +241,61 @@ def read_index(out_dir) -> list[dict]:
     return sorted(entries, key=lambda e: e["index"])
 
 
-def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarray]) -> None:
-    """Write snapshot ``index`` at ``time`` into ``out_dir/fields`` (layout in the module
-    docstring) and rewrite the temporal collection ``fields.xmf`` and ``index.json``."""
+def write_snapshot(out_dir, domain, index: int, time: float,
+                   fields: Mapping[str, np.ndarray], owned=None) -> dict:
+    """Write ``fields_{index:06d}.h5`` of snapshot ``index`` at ``time`` into
+    ``out_dir/fields`` (layout in the module docstring) together with the other ranks,
+    each passing its arrays (collective); ``owned``: the rows of ``fields`` that are this
+    rank's (any numpy index, e.g. ``domain.owned(particles)``; None: all). The rows are
+    sorted by ``gid`` when the fields have one (redistributed so that no rank holds more
+    than its share), else in rank order. Returns the snapshot's layout, {dataset: (dtype,
+    shape)}, the same on every rank, for :func:`write_collection`. A failed write is a
+    WriteError on every rank, with no file left behind (parsph.io.collective)."""
     if isinstance(index, bool) or int(index) != index or index < 0:
         raise ValueError(f"index must be a non-negative integer (got {index!r})")
     index = int(index)
     time = float(time)
     if not math.isfinite(time):
         raise ValueError(f"time must be finite (got {time!r})")
-    data, vectors, n, dim = _prepare(fields)
+    data, vectors, _, dim = agreed(domain, _prepare, fields)
+    if "gid" in data:
+        data, first, n_total = domain.in_gid_order(data, owned)
+    else:
+        if owned is not None:
+            data = {name: a[owned] for name, a in data.items()}
+        n = len(data["pos"])
+        first, n_total = domain.row_offset(n), domain.allsum(int(n))
+    attrs = {"time": time, "index": np.int64(index), "n_particles": np.int64(n_total),
+             "dim": np.int64(dim), "format": FORMAT, "format_version": np.int64(FORMAT_VERSION),
+             "vector_fields": np.array(vectors, dtype=h5py.string_dtype())}
+    path = os.path.join(os.fspath(out_dir), FIELDS_DIR, snapshot_name(index) + ".h5")
+    write_rows(path, domain, data, first, n_total, attrs)
+    return {name: (a.dtype, (n_total,) + a.shape[1:]) for name, a in data.items()}
 
+
+def write_collection(out_dir, index: int, time: float, layout: dict) -> None:
+    """After snapshot ``index`` (at ``time``, of `layout`) is in place: its ``.xmf``, and
+    the temporal collection ``fields.xmf`` and ``index.json`` rewritten (one process:
+    rank 0's job). Snapshots with an index >= ``index`` are dropped from both."""
     fields_dir = os.path.join(os.fspath(out_dir), FIELDS_DIR)
-    try:
-        os.makedirs(fields_dir, exist_ok=True)
-    except OSError as e:
-        raise write_error(fields_dir, e) from None
     base = snapshot_name(index)
-
-    def build(f):
-        for name, arr in data.items():
-            f.create_dataset(name, data=arr)
-        f.attrs["time"] = time
-        f.attrs["index"] = np.int64(index)
-        f.attrs["n_particles"] = np.int64(n)
-        f.attrs["dim"] = np.int64(dim)
-        f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-        f.attrs["vector_fields"] = np.array(vectors, dtype=h5py.string_dtype())
-
-    write_h5_atomic(os.path.join(fields_dir, base + ".h5"), build)
-    write_text_atomic(os.path.join(fields_dir, base + ".xmf"), _snapshot_xmf(base, time, data, n))
-
+    n = layout["pos"][1][0]
+    write_text_atomic(os.path.join(fields_dir, base + ".xmf"),
+                      _snapshot_xmf(base, time, layout, n))
     if os.path.exists(os.path.join(fields_dir, INDEX_FILE)):
         entries = read_index(out_dir)
     else:
         entries = _scan_snapshots(fields_dir)
     entries = [e for e in entries if e["index"] < index]
-    entries.append({"index": index, "time": time, "file": base + ".h5"})
+    entries.append({"index": index, "time": float(time), "file": base + ".h5"})
     doc = {"format": INDEX_FORMAT, "format_version": FORMAT_VERSION, "snapshots": entries}
     write_text_atomic(os.path.join(fields_dir, INDEX_FILE), json.dumps(doc, indent=1) + "\n")
     write_text_atomic(os.path.join(fields_dir, COLLECTION_FILE), _collection_xmf(entries))
 
 
-# re-export for callers that catch it from here
-__all__.append("StateFileError")
+def write_fields(out_dir, index: int, time: float, fields: Mapping[str, np.ndarray]) -> None:
+    """Write snapshot ``index`` at ``time`` into ``out_dir/fields`` from this process
+    alone (layout in the module docstring) and rewrite the temporal collection
+    ``fields.xmf`` and ``index.json``."""
+    write_collection(out_dir, index, time,
+                     write_snapshot(out_dir, SerialDomain(None), index, time, fields))

@@ -8,8 +8,11 @@ Layout (``format = "parsph-state"``, ``format_version = 1``)::
     /particles/<name>       one contiguous, uncompressed dataset per field, first dimension N,
                             rows sorted by ``gid`` (int64, unique); dtypes are kept
 
-A reader treats a file without ``complete = 1`` as incomplete.  Files are written atomically
-(``<name>.tmp-<pid>`` in the same directory, fsync, ``os.replace``).
+A reader treats a file without ``complete = 1`` as incomplete.  A state file is written by
+all ranks together, each its slab of the gid-sorted rows (parsph.io.collective: the space
+reserved first, ``<name>.tmp`` in the same directory, fsync, ``os.replace``), so it holds
+the same data written on any rank count; the other files here are written atomically as
+``<name>.tmp-<pid>``.
 
 This module also holds the small helpers shared by the other writers in :mod:`parsph.io`:
 :func:`atomic_path`, :func:`write_text_atomic`, :func:`encode_attrs`, :func:`decode_attrs`.
@@ -26,6 +29,8 @@ from collections.abc import Iterable, Iterator, Mapping
 
 import h5py
 import numpy as np
+
+from ..parallel.serial import SerialDomain
 
 __all__ = [
     "FORMAT",
@@ -294,59 +299,70 @@ def _check_format(f: h5py.File, path, fmt: str, version: int, need_complete: boo
 # --------------------------------------------------------------------------------------
 # state files
 # --------------------------------------------------------------------------------------
-def _sorted_fields(fields: Mapping[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
-    """Validate ``fields`` and return them sorted by gid (stable), plus N."""
+def _checked_fields(fields: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Validate this rank's rows ``fields`` (``gid`` as int64, the others as given)."""
     if "gid" not in fields:
         raise ValueError("fields must contain 'gid'")
     gid = np.asarray(fields["gid"])
     if gid.ndim != 1 or gid.dtype.kind not in "iu":
-        raise ValueError(f"gid must be a 1-D integer array (got dtype {gid.dtype}, shape {gid.shape})")
+        raise ValueError(f"gid must be a 1-D integer array (got dtype {gid.dtype}, "
+                         f"shape {gid.shape})")
     if gid.dtype != np.int64:
         if gid.size and (gid.max() > np.iinfo(np.int64).max):
             raise ValueError("gid values do not fit in int64")
         gid = gid.astype(np.int64)
     n = gid.shape[0]
-    order = np.argsort(gid, kind="stable")
-    gsorted = gid[order]
-    if n > 1 and np.any(gsorted[1:] == gsorted[:-1]):
-        dup = gsorted[1:][gsorted[1:] == gsorted[:-1]]
-        raise ValueError(f"gid values are not unique ({dup.size} duplicates, e.g. {int(dup[0])})")
     out = {}
     for name, arr in fields.items():
         if not isinstance(name, str) or not name or "/" in name or name in (".", ".."):
             raise ValueError(f"bad field name {name!r}")
-        a = gsorted if name == "gid" else np.asarray(arr)
+        a = gid if name == "gid" else np.asarray(arr)
         if a.ndim == 0 or a.shape[0] != n:
             raise ValueError(f"field {name!r} has shape {a.shape}; first dimension must be N={n}")
         if a.dtype.kind not in "biufc":
             raise ValueError(f"field {name!r}: unsupported dtype {a.dtype}")
-        out[name] = gsorted if name == "gid" else np.ascontiguousarray(a[order])
-    return out, n
+        out[name] = a
+    return out
 
 
-def write_state(path, fields: Mapping[str, np.ndarray], attrs: Mapping) -> None:
+def _unique(gid: np.ndarray, domain) -> None:
+    """ValueError on every rank when the gid-ordered slabs `gid` hold a gid twice (equal
+    gids land on one rank, next to each other)."""
+    dup = gid[1:][gid[1:] == gid[:-1]]
+    n_dup = int(domain.allsum(np.array([dup.size], dtype=np.int64))[0])
+    if n_dup:
+        example = domain.allmin(int(dup[0]) if dup.size else np.iinfo(np.int64).max)
+        raise ValueError(f"gid values are not unique ({n_dup} duplicates, e.g. {example})")
+
+
+def write_state(path, fields: Mapping[str, np.ndarray], attrs: Mapping, domain=None,
+                owned=None) -> None:
     """Write a particle state file atomically (layout in the module docstring).
 
     ``fields`` must contain ``gid`` (unique integers, stored as int64); every array has
     first dimension N.  All fields are sorted by gid.  ``attrs`` may not use the reserved
     keys ``format``, ``format_version``, ``n_particles``, ``complete``.
+
+    ``domain``: the ranks that write the file together, each passing its arrays and the
+    same ``attrs`` (collective; the rows are redistributed in gid order, so that no rank
+    holds more than its share, and the file is the same whatever the rank count); None:
+    this process alone.  ``owned``: the rows of ``fields`` that are this rank's (any
+    numpy index, e.g. ``domain.owned(particles)``; None: all), picked field by field as
+    they are sent, without a copy of them all.  A failed write is a WriteError on every
+    rank, with no file left behind (parsph.io.collective).
     """
-    sorted_fields, n = _sorted_fields(fields)
+    from .collective import agreed, write_rows   # (it builds on this module's helpers)
+
+    domain = SerialDomain(None) if domain is None else domain
+    checked = agreed(domain, _checked_fields, fields)
     file_attrs = encode_attrs(attrs, reserved=RESERVED_ATTRS)
-
-    def build(f):
-        for key, value in file_attrs.items():
-            f.attrs[key] = value
-        f.attrs["format"] = FORMAT
-        f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-        f.attrs["n_particles"] = np.int64(n)
-        grp = f.create_group(PARTICLES_GROUP)
-        for name, arr in sorted_fields.items():
-            grp.create_dataset(name, data=arr)  # contiguous, uncompressed by default
-        f.attrs["complete"] = np.int64(1)  # the very last attribute
-
+    rows, first, n = domain.in_gid_order(checked, owned)
+    _unique(rows["gid"], domain)
+    file_attrs.update(format=FORMAT, format_version=np.int64(FORMAT_VERSION),
+                      n_particles=np.int64(n))
     # track_order: attributes list in creation order, so "complete" is visibly last
-    write_h5_atomic(path, build, track_order=True)
+    write_rows(path, domain, rows, first, n, file_attrs, group=PARTICLES_GROUP,
+               complete=True, track_order=True)
 
 
 def read_state(path, fields: Iterable[str] | None = None) -> tuple[dict[str, np.ndarray], dict]:

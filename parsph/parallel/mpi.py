@@ -11,11 +11,14 @@ Bit-identical results on any rank count follow from (docs/design.md property 2):
   * kernels are gathers; a halo copy is overwritten by its owner's value (`refresh`)
     before any pass reads it;
   * reductions that feed the dynamics are max/min or integer sums.
-Every per-particle message is point to point, numpy rows packed into one byte buffer per
-peer (no pickling); a refresh reuses its buffers. This module is the only one that imports
-mpi4py.
+Every per-particle message of a step is point to point, numpy rows packed into one byte
+buffer per peer (no pickling); a refresh reuses its buffers. The output files are written by
+every rank together, each its slab of the rows in gid order (`in_gid_order`: one Alltoallv
+per field). This module is the only one that imports mpi4py.
 """
 from __future__ import annotations
+
+import math
 
 import h5py
 import numpy as np
@@ -29,6 +32,7 @@ from .decomposition import (DecompositionError, bisect, in_box, local_layer_work
 from .packing import RowPacker
 
 TAG_COUNT, TAG_ROWS, TAG_REFRESH = 5, 6, 7
+GID_BLOCKS_PER_RANK = 256    # in_gid_order: a slab is its share to within 1/256 of it
 
 
 class MPIDomain:
@@ -135,9 +139,73 @@ class MPIDomain:
         offset = self.comm.exscan(int(n), op=MPI.SUM)
         return 0 if self.rank == 0 else int(offset)
 
-    def open_h5(self, path, mode):
+    def open_h5(self, path, mode, **kw):
         """An HDF5 file opened by every rank together (h5py's 'mpio' driver)."""
-        return h5py.File(path, mode, driver="mpio", comm=self.comm)
+        return h5py.File(path, mode, driver="mpio", comm=self.comm, **kw)
+
+    def in_gid_order(self, fields, owned=None):
+        """(rows, first_row, n_total): the rows of every rank's `fields` (a "gid" field of
+        unique integers among them; `owned` indexes the rows that are this rank's, e.g.
+        `owned(particles)`, None: all) redistributed so that this rank holds the
+        contiguous slab [first_row, first_row + len) of the whole sorted by gid, n_total
+        rows in all; the slabs follow in rank order. Rows go by whole gid blocks to the
+        rank whose share [r N / P, (r + 1) N / P) holds the block's first row, so a slab
+        is its share to within one block (a block spans 1 / (GID_BLOCKS_PER_RANK * P) of
+        the gids). Three small reductions (gid range, rows per block, counts per rank)
+        and one Alltoallv per field, each field picked from `fields` as it is sent: no
+        rank holds more than its slab and one field in flight."""
+        mine = np.arange(len(fields["gid"]))
+        if owned is not None:
+            mine = mine[owned]
+        gid = np.asarray(fields["gid"], dtype=np.int64)[mine]
+        none = np.iinfo(np.int64).min
+        local = np.array([gid.max(), -gid.min()] if len(gid) else [none, none], np.int64)
+        span = np.empty_like(local)
+        self.comm.Allreduce(local, span, op=MPI.MAX)
+        lo, hi = -int(span[1]), int(span[0])
+        if hi < lo:             # no row on any rank
+            return {k: np.asarray(v)[mine] for k, v in fields.items()}, 0, 0
+        n_gids = hi - lo + 1
+        width = -(-n_gids // min(n_gids, GID_BLOCKS_PER_RANK * self.size))
+        block = (gid - lo) // width
+        del gid
+        per_block = self.allsum(np.bincount(block, minlength=-(-n_gids // width))
+                                .astype(np.int64))
+        n_total = int(per_block.sum())
+        share_start = np.arange(self.size, dtype=np.int64) * n_total // self.size
+        block_rank = np.searchsorted(share_start, np.cumsum(per_block) - per_block,
+                                     side="right") - 1
+        dest = block_rank[block]
+        del block
+        send = np.bincount(dest, minlength=self.size).astype(np.int64)
+        recv = np.empty_like(send)
+        self.comm.Alltoall(send, recv)
+        order = mine[np.argsort(dest, kind="stable")]
+        del dest, mine
+        rows, by_gid = {}, None
+        for name in ["gid"] + [k for k in fields if k != "gid"]:
+            arrived = self._exchange_rows(np.asarray(fields[name])[order], send, recv)
+            if by_gid is None:
+                by_gid = np.argsort(arrived, kind="stable")
+            rows[name] = arrived[by_gid]
+        return ({k: rows[k] for k in fields}, int(per_block[block_rank < self.rank].sum()),
+                n_total)
+
+    def _exchange_rows(self, rows, send, recv):
+        """All ranks' `rows` (sorted by destination: send[r] rows for rank r) to their
+        ranks: the rows that come here (recv[r] from rank r), in rank order."""
+        out = np.empty((int(recv.sum()),) + rows.shape[1:], rows.dtype)
+        # counted in rows, not bytes: a slab may exceed the 2^31 bytes of an int count
+        row_type = MPI.BYTE.Create_contiguous(rows.dtype.itemsize * math.prod(rows.shape[1:]))
+        row_type.Commit()
+        try:
+            self.comm.Alltoallv(
+                [np.ascontiguousarray(rows).reshape(-1).view(np.uint8),
+                 (send, np.cumsum(send) - send), row_type],
+                [out.reshape(-1).view(np.uint8), (recv, np.cumsum(recv) - recv), row_type])
+        finally:
+            row_type.Free()
+        return out
 
     def owned(self, particles):
         return self.owned_mask
@@ -367,11 +435,3 @@ class MPIDomain:
         MPI.Request.Waitall(reqs)
         for r, idx in self._recv.items():
             packer.unpack_into(incoming[r], arrays, idx)
-
-    def gather(self, fields):
-        """Owned rows of `fields` from every rank, concatenated on rank 0 (None elsewhere)."""
-        own = {k: np.ascontiguousarray(v[self.owned_mask]) for k, v in fields.items()}
-        parts = self.comm.gather(own, root=0)
-        if self.rank != 0:
-            return None
-        return {k: np.concatenate([p[k] for p in parts]) for k in fields}

@@ -89,16 +89,22 @@ class SerialDomain:
     def row_offset(self, n):
         return 0
 
-    def open_h5(self, path, mode):
-        return h5py.File(path, mode)
+    def open_h5(self, path, mode, **kw):
+        return h5py.File(path, mode, **kw)
+
+    def in_gid_order(self, fields, owned=None):
+        """(rows, first_row, n_total) as MPIDomain.in_gid_order: on one rank, all the rows
+        of `fields` (a "gid" field among them), or those `owned` indexes, sorted by gid."""
+        order = np.arange(len(fields["gid"]))
+        if owned is not None:
+            order = order[owned]
+        order = order[np.argsort(np.asarray(fields["gid"])[order], kind="stable")]
+        rows = {k: np.ascontiguousarray(np.asarray(v)[order]) for k, v in fields.items()}
+        return rows, 0, len(order)
 
     def owned(self, particles):
         """The particles this rank owns (an index usable on every field)."""
         return slice(0, particles.n)
-
-    def gather(self, fields):
-        """Owned rows of every rank on rank 0: here, everything."""
-        return fields
 
     def imbalance(self, particles):
         return 1.0
