@@ -38,15 +38,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from memory import status_kib as status_bytes  # noqa: E402  (benchmarks/memory.py)
+
 PHASES = ("set-up", "stepping", "snapshot", "checkpoint", "final", "restart")
-
-
-def status_bytes(key):
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith(key + ":"):
-                return int(line.split()[1]) * 1024
-    raise RuntimeError(f"{key} not in /proc/self/status")
 
 
 def reset_peak():

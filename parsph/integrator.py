@@ -96,7 +96,12 @@ class Solver:
         self.n_sorts = 0
         self.wall_rows = np.flatnonzero(particles.kind == WALL)   # placed before the sort
         self.place_walls(self.time)
-        self.sort(from_sorted_positions=resumed)   # a restart rebuilds the last sort
+        # the first sort moves only what is set yet (the state, the placed walls): on
+        # several ranks it migrates nearly every particle, and the work fields, all zero,
+        # would triple what travels; zero again what the move left undefined
+        self.sort(between_steps=True, from_sorted_positions=resumed)   # (a restart:
+        for name in set(self.p.arrays) - BETWEEN_STEPS:                # the last sort's)
+            self.p.arrays[name].fill(0)
         self.preinteraction()
         self.rhoref = float(rhoref) if rhoref is not None else self.initial_rhoref()
         own = domain.owned(self.p)    # halo copies are counted by their owners

@@ -1,7 +1,8 @@
 """Particle counts by lattice arithmetic (parsph.counting) against the geometry that
-the whole-set geometry functions build (tests/lattice_cases.reference_geometry): every case file, off-lattice spacings, and the edge
-cases (obstacles overlapping the fluid or each other, the cylinder, an open top, a
-column fill); and a case of 5.6e9 particles counted without allocating it."""
+the whole-set geometry functions build (tests/lattice_cases.reference_geometry): every
+case file, off-lattice spacings, and the edge cases (obstacles overlapping the fluid or
+each other, the cylinder, an open top, a column fill); and a case of 5.6e9 particles
+counted without allocating it."""
 from __future__ import annotations
 
 import tracemalloc
