@@ -86,11 +86,6 @@ def check_case_inputs(case: Case, ranks: int = 1, initial: bool = True) -> None:
                     with_counts=False)
 
 
-#: the census of the particles at t = 0, world frame (parsph.census: by lattice
-#: arithmetic, or built block by block where the frame at t = 0 is turned)
-initial_census = lattice_census
-
-
 def decomposition_refused(case: Case, error: DecompositionError) -> CaseError:
     """The one-line CaseError of a cell grid that the ranks cannot share."""
     return CaseError(f"parallel.decomposition = {case.parallel.decomposition!r}: {error} "

@@ -23,6 +23,7 @@ slice); the 2-D walls are one block each, O(N^(1/2)).
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,14 +133,14 @@ def fluid_blocks(case: Case):
             xs = lat.xs[lat.first[k]:lat.stop[k]]
             return (np.ascontiguousarray(np.column_stack([xs, np.full(len(xs), lat.zs[k])]),
                                          dtype=np.float64),)
-        return [(int(per_row[k]), _bind(row, k)) for k in range(len(lat.zs))]
+        return [(int(per_row[k]), functools.partial(row, k)) for k in range(len(lat.zs))]
     nx, ny = len(lat.xs), len(lat.ys)
     if shape == "box":
         def plane(k):
             return carve(np.column_stack([np.tile(lat.xs, ny), np.repeat(lat.ys, nx),
                                           np.full(nx * ny, lat.zs[k])]))
         carved = carved_per_plane(case, lat)
-        return [(nx * ny - int(carved[k]), _bind(plane, k)) for k in range(len(lat.zs))]
+        return [(nx * ny - int(carved[k]), functools.partial(plane, k)) for k in range(len(lat.zs))]
     disc_x = np.concatenate([lat.xs[a:b] for a, b in zip(lat.first, lat.stop)]) \
         if len(lat.zs) else np.empty(0)
     disc_z = np.repeat(lat.zs, per_row)
@@ -147,11 +148,8 @@ def fluid_blocks(case: Case):
     def slice_(j):
         return carve(np.column_stack([disc_x, np.full(len(disc_x), lat.ys[j]), disc_z]))
     carved = carved_per_slice(case, lat)
-    return [(len(disc_x) - int(carved[j]), _bind(slice_, j)) for j in range(ny)]
+    return [(len(disc_x) - int(carved[j]), functools.partial(slice_, j)) for j in range(ny)]
 
-
-def _bind(fn, index):
-    return lambda: fn(index)
 
 
 def tank_wall_args(case: Case) -> tuple:

@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parsph.case_setup import (build_grid, build_motion, check_ranks, initial_census,
+from parsph.case_setup import (build_grid, build_motion, check_ranks,
                                plan_layout, tank_geometry)
+from parsph.census import lattice_census
 from parsph.config import (CaseError, apply_overrides, case_dim, case_from_dict, derive,
                            load_case, read_case_raw)
 from parsph.hull import extreme_points, obstacle_corners
@@ -219,7 +220,7 @@ def test_check_ranks_refuses_what_no_particles_can_share(path, dp, method):
     case = load_case(RUNS / path, [f"particles.dp={dp}", f"parallel.decomposition={method!r}"])
     motion = build_motion(case)
     grid = build_grid(case, derive(case), motion)
-    census = initial_census(case, grid, motion)
+    census = lattice_census(case, grid, motion)
     capacity = grid.ncx if method == "slabs" else grid.n_cells
     for ranks in sorted({*range(2, capacity + 3, max(1, capacity // 20)), capacity,
                          capacity + 1}):

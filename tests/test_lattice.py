@@ -151,11 +151,11 @@ def dense(census, counts):
 
 @pytest.mark.parametrize("path", CASES, ids=lambda p: p.stem)
 def test_the_census_is_the_particles_cell_by_cell_and_cuts_alike(path):
-    from parsph.case_setup import initial_census
+    from parsph.census import lattice_census
     from parsph.parallel.decomposition import bisect, layout_counts, local_layer_work
     case = load_case(path)
     grid, motion, coords, work, want = particle_census(case)
-    got = initial_census(case, grid, motion)
+    got = lattice_census(case, grid, motion)
     for a, b in zip(dense(got, grid.counts), dense(want, grid.counts)):
         assert np.array_equal(a, b)
     assert got.particles.sum() == len(work)
