@@ -70,7 +70,7 @@ def main():
     fields = sum(a.nbytes for a in s.p.arrays.values())
     nb = s.cells()
     nb_bytes = nb.start.nbytes + nb.index.nbytes
-    cells = s.domain.cell_start.nbytes
+    cells = s.domain.cell_table.start.nbytes
     print(f"particles: {n}")
     print(f"neighbour-list entries per particle: {len(nb.index) / n:.1f}")
     print(f"baseline RSS: {baseline / 2**20:.1f} MB")

@@ -83,6 +83,7 @@ class Diagnostics:
         to date."""
         s = self.s
         g = s.grid
+        table = s.domain.cell_table
         pts = s.motion.place(points_tank, t)[0] if s.motion.is_moving else points_tank
         pts = np.ascontiguousarray(pts)
         k = len(pts)
@@ -95,7 +96,8 @@ class Diagnostics:
             part_vals = np.zeros(len(pick))
             s.k.shepard_at_points(np.ascontiguousarray(pts[pick]), s.p.view(rho=rho), values,
                                   include_walls, g.origin3, 1.0 / g.cell, g.shape3,
-                                  s.domain.cell_start, s.kc, part_vals, part_sums)
+                                  table.lo, table.shape, table.start, s.kc, part_vals,
+                                  part_sums)
             sums[pick] = part_sums
             vals[pick] = part_vals
         return mine, sums, vals

@@ -6,6 +6,15 @@ same order whatever the decomposition (docs/design.md property 2). Cells are num
 x fastest: c = row * ncx + cx, row = cz * ncy + cy (ncy = 1, cy = 0 in 2-D). The three cells
 cx-1 .. cx+1 of a row are one contiguous range of the sorted arrays, and a particle's
 neighbourhood is 3 such rows in 2-D, 9 in 3-D.
+
+The ranges of the cells are held for one box of the grid only (CellTable), the box a rank's
+particles can occupy, so that no rank holds an array the size of the whole grid (8 B a
+cell: 8.3 GB for the 1.04e9 cells of the 3-D dam break at dp = 0.5 mm). The cell of a
+point is still computed from the global origin and cell size; only its integer
+coordinates are offset into the box. Within a box, the order of cells by local (z, y, x)
+coordinates is their global order, so the sorted arrays and every neighbourhood come out
+as with a table of the whole grid; a neighbour cell the box leaves out holds no particle
+of the rank.
 """
 from __future__ import annotations
 
@@ -18,7 +27,7 @@ import numpy as np
 
 from .kernels.space import load, separation
 
-GID_BITS = 40   # sort key = cell << 40 | gid: up to 1e12 particles, 8e6 cells
+KEY_BITS = 63   # a sort key packs a cell and a gid into one non-negative int64
 
 
 @dataclass(frozen=True)
@@ -99,17 +108,106 @@ class CellGrid:
     def sort_order(self, pos, gid):
         """Permutation that orders particles by (cell, gid), and the sorted cell indices."""
         cell = self.cell_index(pos)
-        order = np.argsort((cell << GID_BITS) | gid, kind="stable")
+        order = sort_by_cell_and_gid(cell, gid, self.n_cells)
         return order, cell[order]
 
-    def cell_start(self, sorted_cell):
-        """cell_start[c] .. cell_start[c+1] is the range of cell c in the sorted arrays."""
-        return np.searchsorted(sorted_cell, np.arange(self.n_cells + 1)).astype(np.int64)
+    def whole_box(self):
+        """(lo, hi) of the box of every cell of the grid, as Blocks.halo_box gives a box."""
+        return np.zeros(self.dim, np.int64), np.asarray(self.counts, np.int64)
+
+    def as_3d(self, cells, fill):
+        """A per-axis int64 vector of length D as (x, y, z), with y = fill in 2-D."""
+        cells = np.asarray(cells, np.int64)
+        return cells if self.dim == 3 else np.array([cells[0], fill, cells[1]], np.int64)
+
+
+def sort_by_cell_and_gid(cell, gid, n_cells):
+    """Permutation that orders particles by (cell, gid), cell in [0, n_cells), gid >= 0.
+    One key cell << b | gid, b the bits of the largest gid, is a single sort when it fits
+    in 63 bits (with gids below 1e9, grids of up to 8.6e9 cells); beyond, the two keys
+    are sorted together. Both give the one (cell, gid) order, so neither the rank count
+    nor the grid's size changes which particle comes where."""
+    gid_bits = int(gid.max()).bit_length() if len(gid) else 0
+    if (int(n_cells) - 1).bit_length() + gid_bits <= KEY_BITS:
+        order = np.argsort((cell << gid_bits) | gid, kind="stable")
+    else:
+        order = np.lexsort((gid, cell))
+    return order
+
+
+@dataclass(frozen=True)
+class CellTable:
+    """The range of each cell of a box of the grid in the sorted arrays: the particles of
+    the cell at local coordinates (x, y, z) are start[c] .. start[c + 1] - 1 with
+    c = (z * ny + y) * nx + x, for the global cell lo + (x, y, z). Only the box's cells have
+    an entry (8 B each): the kernels skip the neighbour cells outside it, so the box must
+    hold every cell with a particle in the sorted arrays (table_of_sorted checks)."""
+    lo: np.ndarray       # (3,) int64: the box's first global cell (cx, cy, cz), cy = 0 in 2-D
+    shape: np.ndarray    # (3,) int64: the box's cells (nx, ny, nz), ny = 1 in 2-D
+    start: np.ndarray    # (nx ny nz + 1,) int64
+
+
+@numba.njit(cache=True)
+def fill_cell_table(sorted_cell, ncx, ncy, lo, shape, cell_x, cell_row, start):
+    """From the global cells of the sorted particles (ascending; grid rows of ncx cells,
+    ncy rows a plane): each particle's cell column and row in the box of `shape` cells from
+    global cell `lo` into cell_x and cell_row, the particles of each of the box's cells
+    counted and summed into `start` (zeroed, one more entry than cells: start[c] is then
+    the first particle of local cell c). Returns -1, or the first particle outside the box
+    or out of order, leaving the table unfinished."""
+    nx, ny, nz = shape[0], shape[1], shape[2]
+    c_previous = -1
+    x = local_row = local = -1
+    for i in range(sorted_cell.shape[0]):
+        c = sorted_cell[i]
+        if c != c_previous:      # the divisions once a cell, not once a particle
+            row = c // ncx
+            x = c - row * ncx - lo[0]
+            z = row // ncy
+            y = row - z * ncy - lo[1]
+            z -= lo[2]
+            if not (0 <= x < nx and 0 <= y < ny and 0 <= z < nz):
+                return i
+            local_row = z * ny + y
+            if local_row * nx + x < local:
+                return i
+            local = local_row * nx + x
+            c_previous = c
+        cell_x[i] = x
+        cell_row[i] = local_row
+        start[local + 1] += 1
+    for c in range(start.shape[0] - 1):
+        start[c + 1] += start[c]
+    return -1
+
+
+def table_of_sorted(grid, sorted_cell, lo, hi):
+    """(CellTable of the box lo <= cell < hi (one int per axis, as Blocks.halo_box gives
+    it), cell_x, cell_row): the table of the particles whose sorted global cells are
+    `sorted_cell`, and their cell columns and rows in the box, what the neighbour kernels
+    take with the table. A particle outside the box or out of cell order is a broken
+    invariant of the caller (a rank holds only particles of its box grown by one layer,
+    sorted): an error, not a silent read beyond the table or a wrong range."""
+    lo3 = grid.as_3d(lo, 0)
+    shape3 = grid.as_3d(np.asarray(hi, np.int64) - np.asarray(lo, np.int64), 1)
+    start = np.zeros(int(np.prod(shape3)) + 1, np.int64)
+    n = len(sorted_cell)
+    cell_x = np.empty(n, np.int64)
+    cell_row = np.empty(n, np.int64)
+    bad = fill_cell_table(np.ascontiguousarray(sorted_cell, dtype=np.int64), grid.ncx,
+                          grid.ncy, lo3, shape3, cell_x, cell_row, start)
+    if bad >= 0:
+        raise ValueError(f"particle {bad} of {n} (global cell {int(sorted_cell[bad])}) is "
+                         f"outside the cell box {[int(v) for v in lo]} .. "
+                         f"{[int(v) for v in hi]} or out of order")
+    return CellTable(lo3, shape3, start), cell_x, cell_row
 
 
 @numba.njit(cache=True, inline="always")
 def row_range(cell_start, ncx, cx, row):
-    """Index range of the cells (cx-1 .. cx+1) of `row` in the sorted arrays."""
+    """Index range of the cells (cx-1 .. cx+1) of `row` in the sorted arrays, of those
+    in the table's rows of ncx cells: cx may be one beyond either end of the row (-1 or
+    ncx), the cells there being left out."""
     lo = cx - 1 if cx > 0 else 0
     hi = cx + 1 if cx < ncx - 1 else ncx - 1
     base = row * ncx
@@ -119,7 +217,8 @@ def row_range(cell_start, ncx, cx, row):
 @numba.njit(cache=True, inline="always")
 def neighbour_row_bounds(cy, cz, shape):
     """The rows around cell row (cy, cz), as ranges z0 <= z < z1, y0 <= y < y1 of
-    row = z * ncy + y: visited z-major, they come in ascending (cell) order."""
+    row = z * ncy + y: visited z-major, they come in ascending (cell) order. Those of the
+    table of `shape` cells (empty ranges for a row more than one layer beyond it)."""
     return (max(cz - 1, 0), min(cz + 2, shape[2]), max(cy - 1, 0), min(cy + 2, shape[1]))
 
 
@@ -133,6 +232,23 @@ def cell_of(px, py, pz, origin, inv_cell, shape, dim):
     return inside, cx, cy, cz
 
 
+@numba.njit(cache=True, inline="always")
+def table_cell_of(px, py, pz, origin, inv_cell, shape, box_lo, box_shape, dim):
+    """(reach, cx, cy, cz): the cell of the point (px, py, pz) in the global grid of
+    lower corner `origin`, 1 / cell size `inv_cell` and `shape` cells (cell_of), as
+    coordinates in a CellTable's box (its lo, shape); reach: the point is inside the grid
+    and its cell is in the box or one layer beyond, so that some of its 3^D neighbour
+    cells are in the box. row_range and neighbour_row_bounds clip those to the box; a
+    point beyond reach would index outside the table and meets no particle of the box."""
+    inside, cx, cy, cz = cell_of(px, py, pz, origin, inv_cell, shape, dim)
+    cx -= box_lo[0]
+    cy -= box_lo[1]
+    cz -= box_lo[2]
+    reach = (inside and -1 <= cx <= box_shape[0] and -1 <= cy <= box_shape[1]
+             and -1 <= cz <= box_shape[2])
+    return reach, cx, cy, cz
+
+
 @functools.cache
 def _lister(dim):
     @numba.njit(cache=True, inline="always")
@@ -140,7 +256,9 @@ def _lister(dim):
                         end):
         """The number of particles within sqrt(radius2) of particle i (i excluded), found
         in (cell, gid) order in the 3^D cells around its own; as many as fit are written
-        to index[k:end] in that order (end = k: only counted)."""
+        to index[k:end] in that order (end = k: only counted). cell_start and shape: a
+        CellTable's start and shape; cell_x, cell_row: the particles' cell columns and
+        rows in its box (table_of_sorted)."""
         ncx = shape[0]
         ncy = shape[1]
         xi, yi, zi = load(pos, i, dim)
@@ -267,15 +385,16 @@ class NeighbourListBuilder:
         return index
 
 
-def index_sorted(grid, builder, particles, sorted_cell, listed, from_sorted_positions=False):
-    """After particles were put in (cell, gid) order: their cell column and row, the
-    positions the sort was made from (pos_sorted: the current positions, or, when
-    `from_sorted_positions`, the stored ones of an earlier sort being rebuilt), the cell
-    ranges and the neighbour list, built from those positions for the rows `listed`."""
+def index_sorted(grid, builder, particles, sorted_cell, listed, box,
+                 from_sorted_positions=False):
+    """After particles were put in (cell, gid) order: the positions the sort was made from
+    (pos_sorted: the current positions, or, when `from_sorted_positions`, the stored ones
+    of an earlier sort being rebuilt), the CellTable of the cells of `box` ((lo, hi), which
+    holds every particle's cell) and the neighbour list, built from those positions for
+    the rows `listed`."""
     if not from_sorted_positions:
         particles.pos_sorted[:] = particles.pos
-    cell_start = grid.cell_start(sorted_cell)
-    nb_start, nb_index = builder.build(particles.pos_sorted, listed, sorted_cell % grid.ncx,
-                                       sorted_cell // grid.ncx, cell_start, grid.shape3,
-                                       grid.cell)
-    return cell_start, nb_start, nb_index
+    table, cell_x, cell_row = table_of_sorted(grid, sorted_cell, *box)
+    nb_start, nb_index = builder.build(particles.pos_sorted, listed, cell_x, cell_row,
+                                       table.start, table.shape, grid.cell)
+    return table, nb_start, nb_index

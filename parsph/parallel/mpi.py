@@ -49,6 +49,7 @@ class MPIDomain:
         self.blocks = None
         self.peers = []
         self.owned_mask = None
+        self.cell_table = None
         self.neighbours = NeighbourListBuilder()
         self.n_rebalances = 0
         self.n_migrated = 0          # particles that changed rank (global, cumulative)
@@ -376,9 +377,14 @@ class MPIDomain:
             idx = np.flatnonzero(origin == q)
             self._recv[q] = idx[np.argsort(gid[idx], kind="stable")]
         self.nb_start = self.nb_index = None   # dead: the new list may take their memory
-        self.cell_start, self.nb_start, self.nb_index = index_sorted(
+        self.cell_table = None
+        # owned and halo particles are all in the box grown by one layer (the halo is
+        # what the peers hold of it): the cell table of that box serves every owned
+        # particle's 3^D cells and every point this rank owns, in O(box) memory
+        self.cell_table, self.nb_start, self.nb_index = index_sorted(
             self.grid, self.neighbours, particles, sorted_cell,
-            np.flatnonzero(self.owned_mask), from_sorted_positions)
+            np.flatnonzero(self.owned_mask), self.blocks.halo_box(self.rank, self.grid.counts),
+            from_sorted_positions)
 
     def _halo_rows(self, coords):
         """{peer: the owned particles (local rows) in the cells adjacent to its box}; only

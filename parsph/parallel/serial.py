@@ -17,7 +17,7 @@ class SerialDomain:
 
     def __init__(self, grid: CellGrid | None):
         self.grid = grid
-        self.cell_start = None
+        self.cell_table = None
         self.neighbours = NeighbourListBuilder()
 
     def set_grid(self, grid: CellGrid, decomposition=None, rebalance_threshold=None):
@@ -36,9 +36,12 @@ class SerialDomain:
         order, sorted_cell = self.grid.sort_order(key, particles.gid)
         particles.take(order, carry)
         self.nb_start = self.nb_index = None   # dead: the new list may take their memory
-        self.cell_start, self.nb_start, self.nb_index = index_sorted(
+        self.cell_table = None   # dead as well
+        # the table covers the whole grid: on one rank that is the rank's box grown by
+        # a layer and clipped, as on several, and the rank holds the whole case anyway
+        self.cell_table, self.nb_start, self.nb_index = index_sorted(
             self.grid, self.neighbours, particles, sorted_cell, np.arange(particles.n),
-            from_sorted_positions)
+            self.grid.whole_box(), from_sorted_positions)
 
     def refresh(self, particles, *names):
         """Bring halo copies of `names` up to date (no halo on one rank)."""
