@@ -137,7 +137,7 @@ def checkpoint_header(path):
 
 def read_checkpoint(path, domain):
     """This rank's share of the rows of checkpoint `path` (a contiguous block of about
-    N / ranks rows) and the file's attributes; collective. Raises StateFileError on every
+    N / ranks rows, read by collective MPI-IO) and the file's attributes; collective. Raises StateFileError on every
     rank alike when the file is damaged, incomplete or fails its checksums."""
     path = os.fspath(path)
     header = None
@@ -153,15 +153,26 @@ def read_checkpoint(path, domain):
     expected = header.pop("checksums")
     lo = n_total * domain.rank // domain.size
     hi = n_total * (domain.rank + 1) // domain.size
+    # collective transfers need every rank in the call: h5py skips empty selections
+    collective = domain.size > 1 and n_total >= domain.size
     with domain.open_h5(path, "r") as f:
         grp = f[PARTICLES_GROUP]
-        fields = {name: grp[name][lo:hi] for name in grp}
+        fields = {name: _read_rows(grp[name], lo, hi, collective) for name in grp}
     got = _global_checksums(domain, fields, lo)
     wrong = sorted(name for name in expected if got.get(name) != expected[name])
     if wrong or set(got) != set(expected):
         raise StateFileError(f"{path}: checksum mismatch in field(s) "
                              f"{', '.join(wrong) or 'list'} (damaged file)")
     return fields, header
+
+
+def _read_rows(dset, lo, hi, collective):
+    """Rows lo .. hi - 1 of `dset`, by one MPI-IO read of all ranks when `collective` (the
+    file system then sees a few large requests, not one per rank)."""
+    if not collective:
+        return dset[lo:hi]
+    with dset.collective:
+        return dset[lo:hi]
 
 
 def prune_checkpoints(out_dir, keep: int) -> list[str]:
