@@ -26,7 +26,7 @@ from parsph.analysis import open_fields  # noqa: E402
 from parsph.case_setup import build_motion  # noqa: E402
 from parsph.config import CaseError, load_case  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
-from parsph.kernels import FLUID, FREE_SURFACE  # noqa: E402
+from parsph.codes import FLUID, FREE_SURFACE  # noqa: E402
 
 LABELS = {"divu": ("⟨∇·u⟩ [1/s]", "RdBu_r"), "kernel_density": ("ρ̃ / ρref", "viridis")}
 

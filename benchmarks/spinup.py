@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from parsph.analysis import spin_up_against_analytic  # noqa: E402
 from parsph.config import load_case  # noqa: E402
 from parsph.io.state import read_state  # noqa: E402
-from parsph.kernels import FLUID  # noqa: E402
+from parsph.codes import FLUID  # noqa: E402
 
 CASE = Path(__file__).resolve().parents[1] / "runs" / "spinup.toml"
 OMEGA = 1.0     # rad/s: the rate of runs/data/spin_1rad_per_s.txt

@@ -20,7 +20,7 @@ from pathlib import Path
 import numba
 
 from parsph.config import load_case
-from parsph.kernels import FLUID, WALL
+from parsph.codes import FLUID, WALL
 from parsph.schemes import scheme_label
 from parsph.simulation import build_solver
 

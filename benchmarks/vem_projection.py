@@ -24,7 +24,7 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from parsph.config import load_case  # noqa: E402
-from parsph.kernels import FLUID, INNER  # noqa: E402
+from parsph.codes import FLUID, INNER  # noqa: E402
 from parsph.simulation import build_solver  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 from parsph.analysis import open_run  # noqa: E402
 from parsph.config import CaseError, load_case  # noqa: E402
 from parsph.integrator import RunStopped  # noqa: E402
-from parsph.kernels import FLUID, INNER  # noqa: E402
+from parsph.codes import FLUID, INNER  # noqa: E402
 from parsph.simulation import Run  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

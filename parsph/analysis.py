@@ -15,7 +15,7 @@ from .analytic import spin_up_angular_momentum, spin_up_velocity
 from .io.checkpoint import checkpoint_header, list_checkpoints
 from .io.fields import FIELDS_DIR, read_index
 from .io.state import StateFileError
-from .kernels import FLUID
+from .codes import FLUID
 from .io.timeseries import _read_timeseries
 
 __all__ = ["open_run", "open_fields", "open_checkpoints", "impact_peaks", "drift",

@@ -12,7 +12,7 @@ from .config import derive as case_derive
 from .census import lattice_census
 from .counting import count_particles
 from .hull import extreme_points
-from .kernels import FLUID, WALL
+from .codes import FLUID, WALL
 from .lattice import initial_lattice
 from .motion import Harmonic, RollTable
 from .neighbors import CellGrid

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import case_dim, tank_bottom
-from .kernels import FLUID, FREE_SURFACE, INNER, SURFACE_VICINITY, WALL_VICINITY
+from .codes import FLUID, FREE_SURFACE, INNER, SURFACE_VICINITY, WALL_VICINITY
 from .sensors import MovingWindows, face_value, probe_faces
 
 SHEPARD_MIN = 0.5   # probes/gauges are valid where sum_j V_j W >= 0.5 (docs/theory.md §11)

@@ -14,11 +14,12 @@ acceleration at each stage time instead of a lagged chord velocity.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 
 from .config import Case, Derived
-from .kernels import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
+from .codes import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure
 from .kernels.fluid import has_fluid_neighbour
@@ -49,6 +50,19 @@ def kernel_record(case: Case, d: Derived) -> KernelConstants:
         posdiv_candidate_low=d.posdiv_candidate_low,
         posdiv_candidate_high=d.posdiv_candidate_high, rho_min=d.rho_min, rho_max=d.rho_max,
         move_limit=d.move_limit)
+
+
+def agreed_maxima(domain, **values):
+    """The maximum over the ranks of each named value (a number or a sequence of numbers,
+    element by element), by one reduction: a namespace of the same names, numbers as
+    floats and sequences as float arrays."""
+    parts = {name: np.asarray(v, dtype=np.float64) for name, v in values.items()}
+    flat = domain.allmax_each(np.concatenate([np.atleast_1d(v) for v in parts.values()]))
+    agreed, at = {}, 0
+    for name, v in parts.items():
+        agreed[name] = float(flat[at]) if v.ndim == 0 else flat[at:at + v.size]
+        at += v.size
+    return SimpleNamespace(**agreed)
 
 
 class RunStopped(RuntimeError):
@@ -353,9 +367,9 @@ class Solver:
         local = self.local_dt_maxima()
         self.k.predictor_update(p.view(), self.owned_fluid, p.step_start(), p.rates(), self.kc, dt)
         self.place_walls(t0 + 0.5 * dt)
-        agreed = self.domain.allmax_each(np.array(local + [self.local_move()]))
-        dt_p = self.dt_from_maxima(agreed[:3])
-        if self.past_skin(agreed[3]):
+        agreed = agreed_maxima(self.domain, dt_maxima=local, move=self.local_move())
+        dt_p = self.dt_from_maxima(agreed.dt_maxima)
+        if self.past_skin(agreed.move):
             self.sort()       # rebuilds the halo from the owners' values
         else:
             self.domain.refresh(p, "pos", "vel", "rho", "psi")
@@ -379,20 +393,20 @@ class Solver:
         self.step_count += 1
         self.place_walls(self.time)
         any_lost = float(np.any(lost_reason[self.domain.owned(p)]))
-        agreed = self.domain.allmax_each(np.array(local + [self.local_move(), any_lost,
-                                                           float(vote)] + sample))
+        agreed = agreed_maxima(self.domain, dt_maxima=local, move=self.local_move(),
+                               lost=any_lost, vote=float(vote), sample=sample)
         if probes:
-            probes.step_sample_add(t0, dt, agreed[6:])
-        dt_c = self.dt_from_maxima(agreed[:3])
-        n_lost = self.account_lost(lost_reason) if agreed[4] > 0 else 0
-        if n_lost or self.past_skin(agreed[3]):
+            probes.step_sample_add(t0, dt, agreed.sample)
+        dt_c = self.dt_from_maxima(agreed.dt_maxima)
+        n_lost = self.account_lost(lost_reason) if agreed.lost > 0 else 0
+        if n_lost or self.past_skin(agreed.move):
             self.sort(between_steps=True)
         else:   # the halo copies of what the corrector changed, from their owners
             self.domain.refresh(p, "pos", "vel", "rho", "psi")
         self.preinteraction()
         self.dt = min(dt_p, dt_c)
-        self.count_dt_min(dt, agreed[:3])
-        return int(agreed[5])
+        self.count_dt_min(dt, agreed.dt_maxima)
+        return int(agreed.vote)
 
     def ops_shift(self, ops_dt, dt):
         """The OPS shift (kernels.shifting) with the per-particle time scales ops_dt, into

@@ -14,7 +14,7 @@ from .kernels.record import (Particles, Rates, SchemePressures, StepStart, Surfa
 # name: (dtype, trailing shape); "D" stands for the dimension (2 or 3), "DD" for D*D
 STATE_FIELDS = {
     "gid": (np.int64, ()),
-    "kind": (np.int8, ()),          # kernels.FLUID / WALL / LOST
+    "kind": (np.int8, ()),          # codes.FLUID / WALL / LOST
     "pos": (np.float64, ("D",)),      # world frame [m]
     "vel": (np.float64, ("D",)),      # [m/s]
     "rho": (np.float64, ()),        # [kg/m^3]

@@ -24,7 +24,7 @@ from .io.state import (StateFileError, WriteError, describe_write_error, write_e
                        write_state, write_text_atomic)
 from .io.timeseries import TimeseriesDamaged, TimeseriesWriter
 from .inputs import changed_inputs, input_checksums
-from .kernels import FLUID
+from .codes import FLUID
 from .parallel import make_domain
 from .parallel.decomposition import DecompositionError
 from .particles import ParticleSet

@@ -14,8 +14,8 @@ from mpitools import RUNS
 
 from parsph.analysis import open_run
 from parsph.config import derive, load_case
-from parsph.kernels import (FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL,
-                            WALL_VICINITY)
+from parsph.codes import (FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL,
+                          WALL_VICINITY)
 from parsph.kernels.wendland import kernel_constants, wendland_f, wendland_w
 from parsph.simulation import Run, build_solver
 

@@ -130,7 +130,7 @@ def particle_census(case):
     """The census and the cuts from all the particles, cell by cell (as the first sort of
     a one-rank run sees them)."""
     from parsph.case_setup import build_grid, build_motion
-    from parsph.kernels import FLUID, WALL
+    from parsph.codes import FLUID, WALL
     from parsph.parallel.decomposition import CellCensus, particle_work
     motion = build_motion(case)
     grid = build_grid(case, derive(case), motion)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from parsph.config import load_case
-from parsph.kernels import FLUID, WALL
+from parsph.codes import FLUID, WALL
 from parsph.schemes import scheme_label
 from parsph.simulation import build_solver
 

@@ -10,7 +10,8 @@ import numba
 import numpy as np
 import pytest
 
-from parsph.kernels import FLUID, WALL, probes
+from parsph.codes import FLUID, WALL
+from parsph.kernels import probes
 from parsph.kernels.record import KernelConstants, Particles
 from parsph.kernels.wendland import kernel_constants
 from parsph.neighbors import CellGrid, NeighbourListBuilder, table_of_sorted

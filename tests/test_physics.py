@@ -14,7 +14,7 @@ import pytest
 
 from parsph.analysis import open_run
 from parsph.config import derive, load_case
-from parsph.kernels import FLUID, WALL
+from parsph.codes import FLUID, WALL
 from parsph.simulation import Run, build_solver
 
 RUNS = Path(__file__).resolve().parents[1] / "runs"

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from parsph.config import derive, load_case
-from parsph.kernels import FLUID, WALL
+from parsph.codes import FLUID, WALL
 
 RUNS = Path(__file__).resolve().parents[1] / "runs"
 HYDRO = RUNS / "hydrostatic.toml"

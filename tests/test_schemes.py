@@ -25,7 +25,7 @@ import pytest
 
 from parsph.analysis import open_run
 from parsph.config import load_case
-from parsph.kernels import FLUID
+from parsph.codes import FLUID
 from parsph.schemes import scheme_label
 from parsph.simulation import Run, build_solver
 

@@ -18,7 +18,7 @@ import pytest
 from mpitools import RUNS
 
 from parsph.config import load_case
-from parsph.kernels import FLUID
+from parsph.codes import FLUID
 from parsph.kernels.ppe import ppe_matvec
 from parsph.ppe_solve import conjugate_gradients, inverse_diagonal, laplacian_product
 from parsph.simulation import build_solver

@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, INNER
+from ..codes import FLUID, INNER
 from .eos import root_minus_one
 from .space import FLUID_ONLY, WALL_ONLY, dot, load, pair, particle_volume, separation, store
 from .wendland import wendland_f, wendland_w

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import numba
 from numba import prange
 
-from . import FLUID, LOST, LOST_DENSITY, LOST_DOMAIN, LOST_MOVED, LOST_NAN
+from ..codes import FLUID, LOST, LOST_DENSITY, LOST_DOMAIN, LOST_MOVED, LOST_NAN
 from .space import dot, load, store
 
 

@@ -33,7 +33,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
+from ..codes import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL, WALL_VICINITY
 from .space import (FLUID_ONLY, FLUID_OR_WALL, dot, load, pair, particle_volume, separation,
                     store)
 from .wendland import wendland_f, wendland_w

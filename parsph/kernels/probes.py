@@ -10,8 +10,8 @@ from types import SimpleNamespace
 
 import numba
 
-from ..neighbors import neighbour_row_bounds, row_range, table_cell_of
-from . import FLUID, WALL
+from .cells import neighbour_row_bounds, row_range, table_cell_of
+from ..codes import FLUID, WALL
 from .space import load, separation
 from .wendland import wendland_w
 

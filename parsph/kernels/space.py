@@ -9,7 +9,7 @@ for term, so 2-D results do not depend on the code also serving 3-D.
 """
 import numba
 
-from . import FLUID, WALL
+from ..codes import FLUID, WALL
 
 
 @numba.njit(cache=True, inline="always")

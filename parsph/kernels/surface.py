@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL_VICINITY
+from ..codes import FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL_VICINITY
 from .space import (FLUID_ONLY, FLUID_OR_WALL, WALL_ONLY, apply_matrix, dot, load, pair,
                     particle_volume, separation, store)
 from .wendland import wendland_f, wendland_w

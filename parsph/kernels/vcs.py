@@ -23,7 +23,7 @@ import numba
 import numpy as np
 from numba import prange
 
-from . import FLUID, INNER, SPLASH
+from ..codes import FLUID, INNER, SPLASH
 from .space import FLUID_OR_WALL, apply_matrix, dot, load, pair, particle_volume, store
 from .wendland import wendland_f
 

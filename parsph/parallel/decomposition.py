@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kernels import FLUID
+from ..codes import FLUID
 
 DECOMPOSITIONS = ("rcb", "slabs")
 

@@ -25,7 +25,7 @@ import numpy as np
 from mpi4py import MPI
 
 from .. import exactsum
-from ..kernels import LOST
+from ..codes import LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 from .decomposition import (DecompositionError, bisect, in_box, local_layer_work,
                             particle_work)

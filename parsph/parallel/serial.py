@@ -5,7 +5,7 @@ import h5py
 import numpy as np
 
 from .. import exactsum
-from ..kernels import LOST
+from ..codes import LOST
 from ..neighbors import CellGrid, NeighbourListBuilder, index_sorted
 
 

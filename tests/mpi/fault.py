@@ -11,7 +11,7 @@ import numpy as np
 
 from parsph.config import load_case
 from parsph.integrator import RunStopped
-from parsph.kernels import FLUID
+from parsph.codes import FLUID
 from parsph.parallel import world
 from parsph.simulation import Run
 
