@@ -33,7 +33,7 @@ bench: setup
 	$(ENV) NUMBA_NUM_THREADS=1 $(PY) benchmarks/throughput.py
 
 docs:
-	$(PY) -m parsph.config > docs/case-file.md
+	$(PY) -m parsph.casedoc > docs/case-file.md
 
 clean:
 	rm -rf out

@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fields  # noqa: E402
 
 from parsph.analysis import nearest_neighbour_distance  # noqa: E402
-from parsph.config import CaseError, load_case  # noqa: E402
+from parsph.config import load_case  # noqa: E402
+from parsph.schema import CaseError  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 INNER = 3

@@ -24,7 +24,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from parsph.analysis import open_fields  # noqa: E402
 from parsph.case_setup import build_motion  # noqa: E402
-from parsph.config import CaseError, load_case  # noqa: E402
+from parsph.config import load_case  # noqa: E402
+from parsph.schema import CaseError  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 from parsph.codes import FLUID, FREE_SURFACE  # noqa: E402
 

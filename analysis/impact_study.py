@@ -29,7 +29,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 from parsph.analysis import (IMPULSE_LEAD, IMPULSE_WINDOWS, NOT_REACHED,
                              SPHERIC10_FIRST_PEAK_SCATTER, SPHERIC10_IMPACTS, impact_summary,
                              open_run, read_pressure_csv)  # noqa: E402
-from parsph.config import CaseError, case_dim, load_case  # noqa: E402
+from parsph.config import load_case  # noqa: E402
+from parsph.schema import CaseError, case_dim  # noqa: E402
 from parsph.io.state import StateFileError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

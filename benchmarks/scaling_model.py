@@ -259,7 +259,8 @@ def main():
     os.environ.setdefault("NUMBA_NUM_THREADS", "1")
     from scaling import mpi_env
 
-    from parsph.config import derive, load_case
+    from parsph.config import load_case
+    from parsph.derivation import derive
     case3 = (ROOT / "runs" / "dambreak3d.toml", ["particles.dp=0.04"])
     case2 = (ROOT / "runs" / "spheric10.toml", ["particles.dp=0.002"])
     c3 = load_case(*case3)

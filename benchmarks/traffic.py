@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from parsph.config import derive
+from parsph.derivation import derive
 from parsph.codes import FLUID, WALL
 from parsph.parallel.decomposition import (CellCensus, bisect, layout_counts, local_layer_work,
                                           particle_work)

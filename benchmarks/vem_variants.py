@@ -38,7 +38,8 @@ os.environ.setdefault("NUMBA_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from parsph.analysis import open_run  # noqa: E402
-from parsph.config import CaseError, load_case  # noqa: E402
+from parsph.config import load_case  # noqa: E402
+from parsph.schema import CaseError  # noqa: E402
 from parsph.integrator import RunStopped  # noqa: E402
 from parsph.codes import FLUID, INNER  # noqa: E402
 from parsph.simulation import Run  # noqa: E402

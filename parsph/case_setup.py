@@ -6,9 +6,9 @@ import math
 import numpy as np
 
 from . import geometry, geometry3d
-from .config import (Case, CaseError, Derived, case_dim, resolve_path,
-                     tank_bottom)
-from .config import derive as case_derive
+from .derivation import Derived, resolve_path
+from .schema import Case, CaseError, case_dim, tank_bottom
+from .derivation import derive as case_derive
 from .census import lattice_census
 from .counting import count_particles
 from .hull import extreme_points

@@ -65,7 +65,7 @@ from functools import cached_property
 
 import numpy as np
 
-from .config import Case, CaseError
+from .schema import Case, CaseError
 from .counting import carved_ranges, fluid_lattice, obstacle_lattice
 from .geometry3d import box_wall_plan, cylinder_wall_plan, lattice_points, obstacle_core
 from .hull import extreme_points

@@ -6,7 +6,9 @@ import math
 import sys
 
 from . import __version__
-from .config import CaseError, derive, load_case
+from .config import load_case
+from .derivation import derive
+from .schema import CaseError
 
 
 #: exit codes: a mistake in the input or the output directory; a physics stop (lost
@@ -75,7 +77,7 @@ def cmd_info(args):
 
     from .case_setup import build_grid, build_motion, check_ranks, plan_layout
     from .census import census_bytes, lattice_census
-    from .config import lattice_rounding
+    from .derivation import lattice_rounding
     from .counting import count_particles
     from .kernels.wendland import kernel_constants
     from .memory_model import available, estimate, format_bytes, shortfall

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Case, CaseError, lattice_extent, tank_bottom
+from .derivation import lattice_extent
+from .schema import Case, CaseError, tank_bottom
 from .geometry import _TOL, _centres, _count, circular_tank_walls
 from .geometry3d import _AXES, _whole, obstacle_core, obstacle_lattice_box
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import case_dim, tank_bottom
+from .schema import case_dim, tank_bottom
 from .codes import FLUID, FREE_SURFACE, INNER, SURFACE_VICINITY, WALL_VICINITY
 from .sensors import MovingWindows, face_value, probe_faces
 

@@ -68,7 +68,7 @@ def _whole(name: str, length: float, dp: float) -> int:
 def whole_count(length: float, dp: float) -> int:
     """The nearest whole number of spacings dp in ``length``, at least 1, an exact half
     going to the even count (Python's round): the rule that rounds tank dimensions
-    (parsph.config.lattice_extent) and obstacles."""
+    (parsph.derivation.lattice_extent) and obstacles."""
     return max(1, round(length / dp))
 
 

@@ -26,7 +26,7 @@ their own eight corners wherever they are):
   geometry3d.box_tank_walls) holds the corners of its bounding box (the outer corner
   particles of the corner blocks; with an open top, of the side walls' top row). The
   fluid lies in that box: x and y inside the interior, z from dp/2 to below fluid.depth,
-  which is at most tank.height (1 + 1e-9) (config.derive), so with an open top its top
+  which is at most tank.height (1 + 1e-9) (derivation.derive), so with an open top its top
   row is at most the walls' (the same expression (j + 1/2) dp, j below the same count:
   the height is a whole number n of dp within 1e-9 n, and the count's 1e-9 dp
   tolerance absorbs the 1e-9 excess for n below 10^8).
@@ -59,7 +59,8 @@ import itertools
 
 import numpy as np
 
-from .config import Case, CaseError, lattice_extent
+from .derivation import lattice_extent
+from .schema import Case, CaseError
 from .counting import kept_from_axis, obstacle_lattice
 from .geometry import _TOL, _centres, _count, _offsets, wall_ring
 from .geometry3d import _AXES, _whole, lattice_points

@@ -10,7 +10,8 @@ from __future__ import annotations
 import hashlib
 
 from .case_setup import ROTATIONS
-from .config import Case, CaseError, resolve_path
+from .derivation import resolve_path
+from .schema import Case, CaseError
 
 
 def input_files(case: Case) -> dict:

@@ -18,7 +18,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .config import Case, Derived
+from .derivation import Derived
+from .schema import Case
 from .codes import (FLUID, FREE_SURFACE, LOST_REASONS, SPLASH, WALL, WALL_VICINITY)
 from .kernels.catalogue import kernel_set
 from .kernels.eos import root_series, tait_pressure

@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry, geometry3d
-from .config import Case, CaseError, lattice_extent, tank_bottom
+from .derivation import lattice_extent
+from .schema import Case, CaseError, tank_bottom
 from .counting import (carve_margin, carved_per_plane, carved_per_slice, fluid_lattice,
                        obstacle_lattice)
 

@@ -86,7 +86,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Case, CaseError, case_dim
+from .schema import Case, CaseError, case_dim
 from .counting import ParticleCounts
 from .parallel.decomposition import PARTICLE_WORK
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import tomllib
 
-from .config import Case, CaseError, apply_overrides, case_from_dict, case_to_dict
+from .config import apply_overrides, case_from_dict, case_to_dict
+from .schema import Case, CaseError
 from .io.checkpoint import list_checkpoints, read_checkpoint
 from .io.state import StateFileError
 from .status import no_checkpoint_reason

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from .config import Case, SchemeSection
+from .schema import Case, SchemeSection
 
 
 @dataclass(frozen=True)

@@ -32,7 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Case, CaseError, case_dim, lattice_extent
+from .derivation import lattice_extent
+from .schema import Case, CaseError, case_dim
 
 #: quadrature points per dp across the face (the interpolated field is smooth on the
 #: scale of h = 2 dp; the extra points follow a free surface crossing the face)

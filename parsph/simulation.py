@@ -12,8 +12,10 @@ from . import __version__, provenance
 from .case_setup import (build_grid, build_motion, build_particles, check_case_inputs,
                          decomposition_refused)
 from .lattice import initial_lattice
-from .config import (ROUNDING_WARNING, Case, CaseError, case_to_dict, derive,
-                     lattice_rounding, to_toml)
+from .casedoc import to_toml
+from .config import case_to_dict
+from .derivation import ROUNDING_WARNING, derive, lattice_rounding
+from .schema import Case, CaseError
 from .counting import carved_by_obstacles
 from .diagnostics import Diagnostics, timeseries_variables
 from .integrator import RunStopped, Solver

@@ -39,7 +39,8 @@ def reference_geometry(case):
     import numpy as np
 
     from parsph import geometry, geometry3d
-    from parsph.config import lattice_extent, tank_bottom
+    from parsph.derivation import lattice_extent
+    from parsph.schema import tank_bottom
     tk, fl, dp = case.tank, case.fluid, case.particles.dp
     extent = lattice_extent(case)
     if tk.shape == "rectangular":

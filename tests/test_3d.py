@@ -13,7 +13,8 @@ import pytest
 from mpitools import RUNS
 
 from parsph.analysis import open_run
-from parsph.config import derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
 from parsph.codes import (FLUID, FREE_SURFACE, INNER, SPLASH, SURFACE_VICINITY, WALL,
                           WALL_VICINITY)
 from parsph.kernels.wendland import kernel_constants, wendland_f, wendland_w

@@ -17,7 +17,8 @@ from parsph.case_setup import build_grid, build_motion, plan_layout
 from parsph.census import (FactoredCensus, census_bytes, frame_is_identity, lattice_census,
                            streaming_census)
 from parsph.cli import main as cli_main
-from parsph.config import apply_overrides, case_from_dict, case_to_dict, derive, load_case
+from parsph.config import apply_overrides, case_from_dict, case_to_dict, load_case
+from parsph.derivation import derive
 from parsph.counting import count_particles
 from parsph.lattice import initial_lattice
 from parsph.memory_model import format_bytes

@@ -5,8 +5,10 @@ from pathlib import Path
 
 import pytest
 
-from parsph.config import (CaseError, case_from_dict, read_case_raw, case_reference_markdown, derive,
-                           load_case)
+from parsph.casedoc import case_reference_markdown
+from parsph.config import case_from_dict, read_case_raw, load_case
+from parsph.derivation import derive
+from parsph.schema import CaseError
 from parsph.simulation import resolved_case_toml
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -74,7 +76,7 @@ def test_a_2d_probe_off_the_plane_is_named():
 def test_tank_dimensions_are_rounded_to_the_lattice_and_reported():
     # any dp runs: a dimension that is not a whole number of dp is rounded to the nearest
     # whole number of spacings (the walls then meet without a hole) and reported
-    from parsph.config import lattice_rounding
+    from parsph.derivation import lattice_rounding
     case = load_case(RUNS / "spheric10.toml", ["tank.length=0.901"])   # dp = 4 mm
     assert derive(case).tank_extent == (0.9, 0.508)
     assert lattice_rounding(case) == [("tank.length", 0.901, 0.9)]
@@ -94,4 +96,4 @@ def test_every_case_file_loads():
 def test_case_file_reference_is_up_to_date():
     doc = (ROOT / "docs" / "case-file.md").read_text()
     assert doc == case_reference_markdown(), \
-        "docs/case-file.md is stale: run `python -m parsph.config > docs/case-file.md`"
+        "docs/case-file.md is stale: run `python -m parsph.casedoc > docs/case-file.md`"

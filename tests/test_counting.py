@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 
 from parsph.case_setup import tank_geometry
-from parsph.config import CaseError, case_from_dict, load_case
+from parsph.config import case_from_dict, load_case
+from parsph.schema import CaseError
 from parsph.counting import count_particles
 from lattice_cases import OVERLAPS, cylinder, reference_geometry
 

@@ -15,8 +15,9 @@ import pytest
 from parsph.case_setup import (build_grid, build_motion, check_ranks,
                                plan_layout, tank_geometry)
 from parsph.census import lattice_census
-from parsph.config import (CaseError, apply_overrides, case_dim, case_from_dict, derive,
-                           load_case, read_case_raw)
+from parsph.config import apply_overrides, case_from_dict, load_case, read_case_raw
+from parsph.derivation import derive
+from parsph.schema import CaseError, case_dim
 from parsph.hull import extreme_points, obstacle_corners
 from parsph.motion import Harmonic
 from parsph.rigid_motion import RigidMotion

@@ -16,7 +16,8 @@ import pytest
 from faults import run_watched, serial_command, serial_env
 
 from parsph.analysis import open_run
-from parsph.config import CFL_MAX, load_case
+from parsph.config import load_case
+from parsph.schema import CFL_MAX
 from parsph.io.checkpoint import checkpoint_header
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parsph.config import derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
 from parsph.codes import FLUID, WALL
 from parsph.kernels.eos import root_minus_one, root_series, tait_density, tait_pressure
 from parsph.kernels.wendland import kernel_constants, wendland_f, wendland_w

@@ -39,7 +39,8 @@ def vm(key):
             return int(line.split()[1]) * 1024
 import parsph.simulation
 from parsph.case_setup import build_particles
-from parsph.config import derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
 case = load_case(sys.argv[1], sys.argv[3:])
 allowance = int(sys.argv[2])
 base = vm("VmSize")

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from parsph.case_setup import build_particles, tank_geometry
-from parsph.config import apply_overrides, case_from_dict, derive, load_case, read_case_raw
+from parsph.config import apply_overrides, case_from_dict, load_case, read_case_raw
+from parsph.derivation import derive
 from parsph.lattice import initial_lattice
 from parsph.particles import STATE_FIELDS
 from lattice_cases import OVERLAPS, cylinder, reference_geometry

@@ -11,7 +11,8 @@ import pytest
 from faults import run_watched, serial_env
 
 from parsph import memory_model
-from parsph.config import CaseError, load_case
+from parsph.config import load_case
+from parsph.schema import CaseError
 from parsph.counting import count_particles
 from parsph.memory_model import Available, estimate, shortfall
 

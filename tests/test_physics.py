@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from parsph.analysis import open_run
-from parsph.config import derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
 from parsph.codes import FLUID, WALL
 from parsph.simulation import Run, build_solver
 
@@ -466,11 +467,11 @@ def test_isolated_patch_momentum_round_off(extra):
 
 
 # ------------------------------------------------------------------------------------
-# Zero gravity is a valid case (config.derive accepts it with sound_speed given)
+# Zero gravity is a valid case (derivation.derive accepts it with sound_speed given)
 # ------------------------------------------------------------------------------------
 
 def test_zero_gravity_case_builds_with_uniform_density():
-    # config.derive explicitly supports |g| = 0 when physics.sound_speed is given, and
+    # derivation.derive explicitly supports |g| = 0 when physics.sound_speed is given, and
     # the hydrostatic density for g = 0 is simply rho0. Setting up such a case must work.
     case = load_case(RUNS / "hydrostatic.toml", ["physics.gravity=[0.0, 0.0]",
                                                   "physics.sound_speed=10.0"])

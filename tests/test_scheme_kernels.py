@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from parsph.config import derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
 from parsph.codes import FLUID, WALL
 
 RUNS = Path(__file__).resolve().parents[1] / "runs"

@@ -14,7 +14,9 @@ import numpy as np
 import pytest
 
 from parsph.case_setup import check_case_inputs
-from parsph.config import CaseError, ProbeSection, derive, load_case
+from parsph.config import load_case
+from parsph.derivation import derive
+from parsph.schema import CaseError, ProbeSection
 from parsph.sensors import MovingWindows, chord_rule, disc_rule, face_value, probe_face
 
 RUNS = Path(__file__).resolve().parents[1] / "runs"

@@ -2,7 +2,7 @@
 tuples, which numba passes by value and unpacks at compile time):
 
 - `KernelConstants`: every constant a kernel reads, built once per run from
-  parsph.config.Derived (`integrator.kernel_record`), read as `kc.h`, `kc.c0`, ...;
+  parsph.derivation.Derived (`integrator.kernel_record`), read as `kc.h`, `kc.c0`, ...;
 - `Particles`: the per-particle fields a pair loop reads of a particle and of its
   neighbours (`ParticleSet.view()`), read as `P.pos`, `P.rho`, ...;
 - `Neighbours`: the neighbour list in CSR form (`nb.start`, `nb.index`) and the rows of
