@@ -1,4 +1,4 @@
-"""What a dimension-generic pair loop costs in 2-D (issue 14, "one kernel source for both
+"""What a dimension-generic pair loop costs in 2-D ("one kernel source for both
 dimensions"): the same pair loop written four ways, timed in one run, ratios to the
 explicit x/z form that parsph's kernels use today.
 

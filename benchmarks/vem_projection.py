@@ -1,4 +1,4 @@
-"""Does one VEM+ projection remove the divergence it is computed from? (issue 13)
+"""Does one VEM+ projection remove the divergence it is computed from?
 
     python benchmarks/vem_projection.py [--case circular|dambreak] [--dp 0.01] [--t 1.5]
 

@@ -1,4 +1,4 @@
-"""The VEM / VEM+ design experiment of issue 3: how much each divergence scheme, and each
+"""The VEM / VEM+ design experiment: how much each divergence scheme, and each
 design choice of VEM+ left open by docs/theory.md §12, lowers the velocity divergence of the
 inner particles (category 3) and of the free-surface / wall-vicinity particles
 (categories 1, 2, 4), against δR-SPH.

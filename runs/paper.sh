@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The runs behind docs/validation.md (issue 6), each on NP MPI ranks with checkpoints, so an
+# The runs behind docs/validation.md, each on NP MPI ranks with checkpoints, so an
 # interrupted run continues where it stopped when this script is started again (a finished
 # run is skipped). Results go to out/paper/<name>/.
 #
@@ -15,7 +15,7 @@
 # Test 10 in 3-D to the first impact, 2.5 s) with spheric10-dR-dp8-2d (its 2-D section at
 # the same dp, 2 min), each under an hour on 2 ranks here, and
 # spheric10-all-dp2, the resolution study, which `all` leaves out; the fidelity runs of
-# issue 17 (group fidelity, also left out of `all`): the dissipation sweep to the first
+# group fidelity (also left out of `all`): the dissipation sweep to the first
 # impact and its ringing, 2.75 s: δR-SPH as it is (spheric10-dR-first), with artificial
 # viscosity 0.005, 0.01, 0.02 (spheric10-dR-a005, -a01, -a02), with the Riemann limiter
 # beta0 = 0 and 5 (spheric10-dR-b0, -b5; default 15) and with water's viscosity and
@@ -43,7 +43,7 @@ OUT=${OUT:-out/paper}
 ALL_ON=(--set 'scheme.divergence="vem+"' --set scheme.hpdc=true --set scheme.vcs=true
         --set 'scheme.shifting="ops"')
 CKPT=(--set checkpoint.every_wall_time=600 --set checkpoint.every_sim_time=1.0)
-# VEM+ as the paper writes it: eq. 4 solved to convergence each step (issue 13)
+# VEM+ as the paper writes it: eq. 4 solved to convergence each step
 VEMCG=(--set 'scheme.divergence="vem+"' --set scheme.hpdc=true --set 'scheme.vem_plus_solver="cg"')
 
 launch() {   # launch NAME CASE [--set ...]: run, or continue, or skip if finished
@@ -107,7 +107,7 @@ run_one() {   # run_one NAME: the case and switches of one named run
     circ50-vcs-dp25) launch "$1" "${CIRC50[@]}" --set particles.dp=0.0025 --set scheme.vcs=true ;;
     dambreak3d)      launch "$1" runs/dambreak3d.toml ;;
     spheric10_3d)    launch "$1" runs/spheric10_3d.toml ;;
-    # the 3-D resolution study (issue 17): dp = 6 mm (122,136 particles), all four impacts
+    # the 3-D resolution study: dp = 6 mm (122,136 particles), all four impacts
     spheric10_3d-dp6) launch "$1" runs/spheric10_3d.toml --set particles.dp=0.006 \
                       --set time.t_end=8.35 --set output.fields_every=0.1 ;;
     spheric10_3d-dp6-nu) launch "$1" runs/spheric10_3d.toml --set particles.dp=0.006 \

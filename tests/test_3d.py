@@ -1,4 +1,4 @@
-"""The solver in 3-D (issue 14): the kernel and its identities, the still box (pressure,
+"""The solver in 3-D: the kernel and its identities, the still box (pressure,
 rest, mass, the load on the tank, the free-surface categories), sloshing modes of a box
 and a thin box against the 2-D tank. Its runs under mpiexec (rank-count invariance,
 restart) are in tests/test_3d_mpi.py.

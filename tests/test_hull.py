@@ -1,4 +1,4 @@
-"""The cell grid from the case alone (issue 40): parsph.hull.extreme_points against all
+"""The cell grid from the case alone: parsph.hull.extreme_points against all
 the initial particles that case_setup.tank_geometry builds, bit for bit (per-axis
 extremes, the farthest distance from pivots inside and outside the tank, the CellGrid of
 case_setup.build_grid under the case's motion and others), for every case file at three

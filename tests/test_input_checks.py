@@ -1,8 +1,8 @@
-"""Input that used to give a traceback, a wrong count or a silent run (issue 39, items 5,
-6, 8 and 9c), each given to the command line for real and the outcome asserted: a user
-mistake is one line on stderr naming the key or the file, exit 2, no traceback, no
-warning first, and nothing made in the output directory, so that a correct run there
-afterwards is not refused; `parsph info` refuses the same input the same way.
+"""Input that used to give a traceback, a wrong count or a silent run, each given to the
+command line for real and the outcome asserted: a user mistake is one line on stderr
+naming the key or the file, exit 2, no traceback, no warning first, and nothing made in
+the output directory, so that a correct run there afterwards is not refused; `parsph
+info` refuses the same input the same way.
 
 Cases: runs/hydrostatic.toml (2-D, 1,250 fluid particles) and runs/hydrostatic3d.toml (3-D,
 with an obstacle); a few steps each.

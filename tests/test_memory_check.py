@@ -1,4 +1,4 @@
-"""A case too large for the machine (issue 39 item 4): `parsph info` counts it without
+"""A case too large for the machine: `parsph info` counts it without
 building it and prints the memory estimate; `parsph run` refuses it in one line before
 any file is written; a case that fits runs, and the estimate (parsph.memory_model) is
 within a stated band of the peak a run measures."""

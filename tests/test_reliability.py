@@ -1,5 +1,5 @@
 """What a careless or unlucky user does to a run, each fault injected for real and the
-outcome asserted (issue 12): a disk that fills during a checkpoint, time-series or field
+outcome asserted: a disk that fills during a checkpoint, time-series or field
 write, a reused or live output directory, a physics blow-up, a damaged time series or
 checkpoint, signals, bad probes and motion files, an unwritable output directory.
 
@@ -483,7 +483,7 @@ def test_max_steps_is_not_called_finished_and_a_past_t_end_is_refused(tmp_path):
                            *sets(QUIET + ["time.max_steps=30"]))
     assert code == 0, job.stderr()
     status = Launched(serial_command("status", out), tmp_path, env=serial_env())
-    assert status.wait() == 5      # not 0: it can be continued (issue 39, item 7)
+    assert status.wait() == 5      # not 0: it can be continued
     assert status.stdout().startswith("stopped at time.max_steps = 30 before t_end")
     assert f"parsph restart {out} --set time.max_steps=0" in status.stdout()
     for args, key in ((["--t-end", "0.001"], "time.t_end"),
@@ -515,7 +515,7 @@ def test_the_final_snapshot_is_written_once(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------
-# 9. issue 39: --overwrite never deletes a user's file, a full disk at the end stays
+# 9. --overwrite never deletes a user's file, a full disk at the end stays
 #    resumable, a changed input is refused on restart, status says what is going on
 # ------------------------------------------------------------------------------------------
 

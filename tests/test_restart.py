@@ -59,7 +59,7 @@ def test_exact_restart_one_rank(uninterrupted, tmp_path, monkeypatch):
     case = load_case(DEMO, ALL_ON + OUTPUTS + [f"time.max_steps={N_STEPS // 2}"])
     Run(case, out, echo=False).run()
     # the restart takes its cell grid from the case (parsph.hull), never from the
-    # particles of t = 0 (issue 40): it continues without building them
+    # particles of t = 0: it continues without building them
     monkeypatch.setattr(case_setup, "tank_geometry", never_built)
     monkeypatch.setattr(simulation, "build_particles", never_built)
     Run.restart(out, [f"time.max_steps={N_STEPS}"], echo=False).run()

@@ -148,7 +148,7 @@ def test_vem_hpdc_lowers_interior_divergence(circular):
     assert b["divu_rms_inner"] < 0.985 * a["divu_rms_inner"]
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in docs/theory.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); open finding of issue 3")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction is not reproduced by VEM/VEM+ as specified in docs/theory.md §5/§12, nor by any of the §12 design variants (benchmarks/vem_variants.py; docs/validation.md); an open finding")
 def test_vem_hpdc_lowers_divu_rms(circular):
     # The paper's claim (docs/benchmarks.md §2): VEM-HPDC lowers divu_rms against δR-SPH.
     # Required: by more than 3 %. Measured: 1.008 x δR-SPH (1.004 with cfl = 0.2001), the
@@ -165,7 +165,7 @@ def test_vem_hpdc_lowers_divu_rms(circular):
     assert ratio < 0.97, f"VEM-HPDC divu_rms = {ratio:.3f} x δR-SPH: no reduction"
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction near the surface and the walls is not reproduced by VEM+ as one sweep (docs/theory.md §12.2), nor with eq. 4 solved to convergence over the Morris Laplacian or the nested operator (vem_plus_solver = 'cg', §12.3, §12.6: benchmarks/vem_variants.py, benchmarks/vem_projection.py; docs/validation.md); open finding of issues 3 and 13")
+@pytest.mark.xfail(strict=True, reason="the paper's divergence reduction near the surface and the walls is not reproduced by VEM+ as one sweep (docs/theory.md §12.2), nor with eq. 4 solved to convergence over the Morris Laplacian or the nested operator (vem_plus_solver = 'cg', §12.3, §12.6: benchmarks/vem_variants.py, benchmarks/vem_projection.py; docs/validation.md); an open finding")
 def test_vem_plus_hpdc_lowers_divergence_near_surface_and_walls(circular):
     # The paper's claim: VEM+-HPDC lowers divu_rms against δR-SPH, and removes the
     # divergence noise that VEM-HPDC leaves near the free surface and the walls
