@@ -1,6 +1,7 @@
 """The census of the initial particles per cell by lattice arithmetic (parsph.census):
-cell for cell the census made by building and binning the particles, for every case file at off-lattice spacings, the obstacle and cylinder edge cases, grids
-whose cell faces pass through lattice points, a translated pivot; a frame turned at
+cell for cell the census made by building and binning the particles, for every case file
+at off-lattice spacings, the obstacle and cylinder edge cases, grids whose cell faces pass
+through lattice points, a translated pivot; a frame turned at
 t = 0 falls back to the built census; `parsph info --ranks P` prints the same layout
 from either; and SPHERIC Test 2 at 5.6e9 particles gets its 1024-rank layout in
 seconds and bounded memory."""
